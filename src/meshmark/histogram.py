@@ -1,0 +1,241 @@
+"""Cho et al.'s vertex-norm histogram embedding (the paper's eq. 7–13), on one set of norms.
+
+Everything here works on a 1-D array of vertex norms ``rho`` (distances from a centre) and knows nothing
+about meshes: the watermark module chooses the vertices, the centre and the range.
+
+Method I (mean, the paper's choice)
+    The range ``[rho_min, rho_max]`` is cut into N equal bins (eq. 7–9); inside bin n the norms are
+    normalised to ``[0, 1]`` (eq. 10); bit 1 pushes the bin's mean to at least ½ + α, bit 0 to at most
+    ½ − α (eq. 11) by the monotone map ρ̃ ↦ ρ̃^k (k < 1 raises the mean, k > 1 lowers it); the result is
+    mapped back (eq. 12). A bin is read by comparing its mean with ½ (eq. 13).
+Method II (variance)
+    Inside each bin the norms are mapped to ``[-1, 1]``; the second moment, 1/3 for a uniform
+    distribution, is pushed to ≥ (1 + α)/3 for bit 1 and ≤ (1 − α)/3 for bit 0 by
+    ρ̂ ↦ sign(ρ̂)·|ρ̂|^k, and read against 1/3. Kept for the comparison with Cho's paper.
+
+Choices the paper leaves open, and why:
+
+* **k by bisection, not Δk steps.** The paper walks k by fixed steps Δk until the mean crosses its target,
+  which overshoots by up to one step — extra distortion for nothing — and makes the cost depend on Δk.
+  The bin mean is strictly monotone in k, so bisection on log k (60 halvings, vectorised over all bins at
+  once) lands on the target to ~1e-12 and always on the safe side of it.
+* **Bins already past their target are left alone** (k = 1): the least distortion that carries the bit.
+* **Optional weights.** Means may be weighted (the watermark uses per-vertex area) so that a bin's
+  statistic describes the surface rather than its sampling, which is what survives re-meshing.
+* **Sparse bins are erasures.** A bin with fewer than ``min_count`` vertices carries no reliable bit: it is
+  not modified at embedding and is reported as an erasure at extraction, never guessed.
+* Bins are half-open ``[lo, hi)`` with ``rho_max`` itself in the last bin; ρ̃ = 0 and ρ̃ = 1 are fixed
+  points of the power map, so the range of a set is never changed by embedding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from meshmark.errors import MeshmarkError
+
+#: number of bisection halvings of log k; 60 reaches the target to about 1e-12 in mean.
+_BISECTION_STEPS = 60
+#: k is searched in [2**-_LOGK_SPAN, 2**_LOGK_SPAN].
+_LOGK_SPAN = 12.0
+
+
+@dataclass(frozen=True)
+class BinReading:
+    """What one set of norms says, bin by bin.
+
+    Attributes
+    ----------
+    bits : (N,) int8 — 1 or 0 per bin; 0 as well where the bin is an erasure (see ``erased``).
+    statistic : (N,) float — the bin mean (method I) or second moment (method II); NaN for erasures.
+    margin : (N,) float — signed distance of the statistic from its decision level, scaled so that
+        the embedding target sits at ±1 (``(mean − ½)/α``); 0 for erasures. Used for soft voting.
+    counts : (N,) int — vertices per bin.
+    erased : (N,) bool — bins too sparse to read.
+    """
+
+    bits: np.ndarray
+    statistic: np.ndarray
+    margin: np.ndarray
+    counts: np.ndarray
+    erased: np.ndarray
+
+    @property
+    def n_erasures(self) -> int:
+        return int(self.erased.sum())
+
+
+def bin_of(rho: np.ndarray, rho_min: float, rho_max: float, n_bins: int):
+    """Bin index and in-bin normalised norm of every value (eq. 7–10).
+
+    Parameters
+    ----------
+    rho : (n,) float — vertex norms.
+    rho_min, rho_max : float — the range; values outside it get bin −1.
+    n_bins : int — N.
+
+    Returns
+    -------
+    index : (n,) int64 — bin n with ``rho_n,min <= rho < rho_n,max`` (eq. 7–9), ``rho_max`` in bin N−1,
+        −1 outside the range.
+    normalised : (n,) float64 — ``(rho − rho_n,min)/(rho_n,max − rho_n,min)`` (eq. 10), in [0, 1].
+    """
+    rho = np.asarray(rho, dtype=np.float64)
+    width = (rho_max - rho_min) / n_bins
+    if not np.isfinite(width) or width <= 0.0:
+        raise MeshmarkError(f"empty norm range [{rho_min}, {rho_max}]: cannot form {n_bins} bins")
+    scaled = (rho - rho_min) / width
+    index = np.floor(scaled).astype(np.int64)
+    index[rho == rho_max] = n_bins - 1
+    outside = (rho < rho_min) | (rho > rho_max)
+    index[outside] = -1
+    normalised = np.clip(scaled - index, 0.0, 1.0)
+    normalised[outside] = 0.0
+    return index, normalised
+
+
+def _weighted_bin_mean(values, index, weights, n_bins):
+    inside = index >= 0
+    w = weights[inside]
+    num = np.bincount(index[inside], weights=values[inside] * w, minlength=n_bins)
+    den = np.bincount(index[inside], weights=w, minlength=n_bins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return num / den
+
+
+def _prepare(rho, n_bits, rho_range, weights):
+    rho = np.asarray(rho, dtype=np.float64)
+    if rho.ndim != 1 or rho.size == 0 or not np.all(np.isfinite(rho)):
+        raise MeshmarkError("vertex norms must be a non-empty finite 1-D array")
+    if rho_range is None:
+        rho_range = (float(rho.min()), float(rho.max()))
+    weights = np.ones_like(rho) if weights is None else np.asarray(weights, dtype=np.float64)
+    if weights.shape != rho.shape or np.any(weights < 0) or not np.all(np.isfinite(weights)):
+        raise MeshmarkError("bin weights must be finite, non-negative and one per norm")
+    index, normalised = bin_of(rho, rho_range[0], rho_range[1], n_bits)
+    counts = np.bincount(index[index >= 0], minlength=n_bits)
+    return rho, rho_range, weights, index, normalised, counts
+
+
+def _to_signed(x):  # method II works on [-1, 1]
+    return 2.0 * x - 1.0
+
+
+def _power(x, k, variant):
+    """The histogram map: ρ̃^k (method I) or sign(ρ̂)|ρ̂|^k on ρ̂ = 2ρ̃ − 1 (method II)."""
+    if variant == "mean":
+        return x**k
+    s = _to_signed(x)
+    return 0.5 * (np.sign(s) * np.abs(s) ** k + 1.0)
+
+
+def _statistic(x, variant):
+    return x if variant == "mean" else _to_signed(x) ** 2
+
+
+def _levels(variant, strength):
+    """(decision level, target for bit 1, target for bit 0) of eq. 11 / Cho's method II."""
+    if variant == "mean":
+        return 0.5, 0.5 + strength, 0.5 - strength
+    if variant == "variance":
+        third = 1.0 / 3.0
+        return third, third * (1.0 + strength), third * (1.0 - strength)
+    raise MeshmarkError(f"unknown histogram variant {variant!r} (use 'mean' or 'variance')")
+
+
+def embed_bits(
+    rho,
+    bits,
+    strength: float,
+    *,
+    rho_range: tuple[float, float] | None = None,
+    weights=None,
+    min_count: int = 5,
+    variant: str = "mean",
+):
+    """Embed one bit per bin into a set of norms (eq. 7–12, Cho's method I or II).
+
+    Parameters
+    ----------
+    rho : (n,) float — vertex norms.
+    bits : (N,) array of 0/1 — one bit per bin, bin n carries ``bits[n]``.
+    strength : float — α of eq. 11, in (0, ½) for the mean variant, (0, 1) for the variance variant.
+    rho_range : (float, float), optional — the range cut into bins; default ``(rho.min(), rho.max())``.
+        Norms outside it are returned unchanged.
+    weights : (n,) float, optional — per-norm weights of the bin statistics (default: all 1, Cho's count).
+    min_count : int — bins with fewer norms are left unchanged (they will read as erasures).
+    variant : {"mean", "variance"} — Cho's method I or II.
+
+    Returns
+    -------
+    rho_marked : (n,) float64 — the new norms; each stays in its bin (the map is monotone in-bin).
+    k : (N,) float64 — the exponent used in each bin (1 where no change was needed or possible).
+    """
+    bits = np.asarray(bits)
+    n_bits = bits.size
+    if n_bits == 0 or not np.all((bits == 0) | (bits == 1)):
+        raise MeshmarkError("bits must be a non-empty array of 0/1")
+    level, hi, lo = _levels(variant, strength)
+    if not (0.0 < strength < (0.5 if variant == "mean" else 1.0)):
+        raise MeshmarkError(f"strength {strength} out of range for the {variant} variant")
+    rho, (rmin, rmax), weights, index, x, counts = _prepare(rho, n_bits, rho_range, weights)
+
+    target = np.where(bits == 1, hi, lo)
+    current = _weighted_bin_mean(_statistic(x, variant), index, weights, n_bits)
+    usable = counts >= min_count
+    # Bins already on the right side of their target keep k = 1 (no distortion).
+    need = usable & np.where(bits == 1, current < hi, current > lo)
+
+    # Vectorised bisection on log2 k for every bin at once; the statistic decreases as k grows.
+    log_lo = np.full(n_bits, -_LOGK_SPAN)
+    log_hi = np.full(n_bits, _LOGK_SPAN)
+    inside = index >= 0
+    xi, bi, wi = x[inside], index[inside], weights[inside]
+    den = np.bincount(bi, weights=wi, minlength=n_bits)
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (log_lo + log_hi)
+        stat = np.bincount(
+            bi, weights=_statistic(_power(xi, 2.0 ** mid[bi], variant), variant) * wi,
+            minlength=n_bits,
+        )
+        with np.errstate(invalid="ignore", divide="ignore"):
+            stat = stat / den
+        too_high = stat > target  # need a larger k
+        log_lo = np.where(too_high, mid, log_lo)
+        log_hi = np.where(too_high, log_hi, mid)
+    # Take the end of the bracket that is on the safe side of the target.
+    k = np.where(bits == 1, 2.0**log_lo, 2.0**log_hi)
+    k = np.where(need, k, 1.0)
+
+    rho_marked = rho.copy()
+    width = (rmax - rmin) / n_bits
+    moved = inside & need[np.maximum(index, 0)]
+    xm = _power(x[moved], k[index[moved]], variant)
+    rho_marked[moved] = rmin + width * (index[moved] + xm)  # eq. 12
+    return rho_marked, k
+
+
+def read_bits(
+    rho,
+    n_bits: int,
+    *,
+    rho_range: tuple[float, float] | None = None,
+    weights=None,
+    min_count: int = 5,
+    variant: str = "mean",
+    strength: float = 0.1,
+) -> BinReading:
+    """Read one bit per bin (eq. 13): the bin statistic above its level (½, or ⅓) reads 1.
+
+    ``strength`` only scales :attr:`BinReading.margin`; it does not change the bits.
+    """
+    level, hi, _ = _levels(variant, strength)
+    rho, _, weights, index, x, counts = _prepare(rho, n_bits, rho_range, weights)
+    stat = _weighted_bin_mean(_statistic(x, variant), index, weights, n_bits)
+    erased = (counts < min_count) | ~np.isfinite(stat)
+    bits = np.where(erased, 0, stat > level).astype(np.int8)
+    margin = np.where(erased, 0.0, (stat - level) / (hi - level))
+    stat = np.where(erased, np.nan, stat)
+    return BinReading(bits=bits, statistic=stat, margin=margin, counts=counts, erased=erased)

@@ -1,0 +1,80 @@
+"""The method's parameters: one frozen dataclass, with the paper's defaults where the paper gives them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+from meshmark.errors import MeshmarkError
+
+METHODS = ("salient", "global")
+VARIANTS = ("mean", "variance")
+CENTRES = ("centroid", "seed")
+WEIGHTINGS = ("area", "count")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Everything that decides where and how the mark goes; embed and extract must use the same.
+
+    Attributes
+    ----------
+    method : "salient" (the paper: salient points → geodesic Voronoi regions, the payload in every
+        region) or "global" (Cho et al. 2007: one region, the whole mesh).
+    n_bits : payload length N, one bit per bin (the paper: 64).
+    strength : α of eq. 11: bin means are pushed to ½ ± α.
+    variant : "mean" (Cho's method I, the paper's) or "variance" (Cho's method II).
+    min_bin_count : bins with fewer vertices are erasures; a region needs ``n_bits * min_bin_count``
+        vertices to be marked at all.
+    n_regions : number of salient points (regions) asked of the detector; None: its default.
+    saliency : extra keyword arguments for :func:`meshmark.saliency.salient_points` (e.g. ``t``, ``k``),
+        as a tuple of (name, value) pairs so that the dataclass stays hashable.
+    centre : "centroid" (area-weighted centroid of the region) or "seed" (the salient point).
+    weighting : "area" (bin statistics weighted by vertex area) or "count" (Cho's plain mean).
+    range_quantiles : the norm range (ρ_min, ρ_max) of eq. 7–8 as quantiles of the region's norms;
+        (0, 1) is the paper's min/max.
+    embed_passes : at most this many re-embeddings from the original, each using the regions, centres
+        and ranges that extraction finds on the previous marked mesh, until every region reads back
+        every bit.
+    false_positive_rate : detection threshold: chance that an unmarked mesh is detected.
+    """
+
+    method: str = "salient"
+    n_bits: int = 64
+    strength: float = 0.1
+    variant: str = "mean"
+    min_bin_count: int = 5
+    n_regions: int | None = None
+    saliency: tuple = field(default_factory=tuple)
+    centre: str = "centroid"
+    weighting: str = "area"
+    range_quantiles: tuple[float, float] = (0.0, 1.0)
+    embed_passes: int = 4
+    false_positive_rate: float = 1e-6
+
+    def __post_init__(self):
+        for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
+                              ("weighting", WEIGHTINGS)):
+            if getattr(self, name) not in allowed:
+                raise MeshmarkError(f"{name} must be one of {', '.join(allowed)}, "
+                                    f"not {getattr(self, name)!r}")
+        if not (isinstance(self.n_bits, int) and 1 <= self.n_bits <= 4096):
+            raise MeshmarkError(f"bit count must be an integer in 1..4096, not {self.n_bits!r}")
+        top = 0.5 if self.variant == "mean" else 1.0
+        if not (0.0 < float(self.strength) < top):
+            raise MeshmarkError(f"strength must lie in (0, {top}) for the {self.variant} variant, "
+                                f"not {self.strength}")
+        lo, hi = self.range_quantiles
+        if not (0.0 <= lo < hi <= 1.0):
+            raise MeshmarkError(f"range quantiles must satisfy 0 <= lo < hi <= 1, got {lo}, {hi}")
+        if self.n_regions is not None and self.n_regions < 1:
+            raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
+
+    def replace(self, **changes) -> Params:
+        """A copy with some fields changed (validated)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["saliency"] = dict(self.saliency)
+        out["range_quantiles"] = list(self.range_quantiles)
+        return out

@@ -1,0 +1,181 @@
+"""Payloads, keys and the detection statistic (the paper's eq. 15), independent of meshes.
+
+* A payload is N bits (default 64), given as hex (N/4 digits) or as a short UTF-8 message (at most N/8
+  bytes, zero-padded). Bit i of the payload is bit i of the big-endian number the hex spells.
+* A secret key (any string) derives, through HMAC-SHA256, an XOR mask (scrambling) and a permutation of
+  payload bits to histogram bins. With no key both are the identity: the paper's plain method. With a
+  wrong key, extraction un-permutes and un-masks with the wrong schedule, so the recovered bits are
+  independent of the payload — chance.
+* Detection: per region, the correlation of eq. 15 between payload and extracted bits over the bins that
+  were read (erasures left out). Under the null hypothesis (an unmarked mesh, or a wrong key) the extracted
+  bits are independent fair coins; the tail probability of the correlation is computed *exactly* by
+  enumerating the number of ones read among the payload's ones and among its zeros (two independent
+  binomials). A region counts as detected when, Šidák-corrected for the number of regions read, the chance
+  that any region of an unmarked mesh scores as high is at most ``false_positive_rate`` (default 1e-6).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import re
+from functools import lru_cache
+
+import numpy as np
+from scipy.stats import binom
+
+from meshmark.errors import MeshmarkError
+
+_HEX = re.compile(r"^(0x)?[0-9a-fA-F]+$")
+
+
+def parse_hex(text: str, n_bits: int = 64) -> np.ndarray:
+    """Payload bits from a hex string of exactly ``n_bits / 4`` digits (optional ``0x``)."""
+    if n_bits <= 0 or n_bits % 4:
+        raise MeshmarkError(f"a hex payload needs a bit count that is a multiple of 4, not {n_bits}")
+    text = text.strip().replace("_", "")
+    if not _HEX.match(text):
+        raise MeshmarkError(f"payload {text!r} is not hexadecimal")
+    digits = text[2:] if text.lower().startswith("0x") else text
+    if len(digits) != n_bits // 4:
+        raise MeshmarkError(
+            f"payload has {len(digits)} hex digits; {n_bits} bits need exactly {n_bits // 4}"
+        )
+    value = int(digits, 16)
+    return np.array([(value >> (n_bits - 1 - i)) & 1 for i in range(n_bits)], dtype=np.int8)
+
+
+def parse_message(text: str, n_bits: int = 64) -> np.ndarray:
+    """Payload bits from a UTF-8 message of at most ``n_bits / 8`` bytes, zero-padded on the right."""
+    if n_bits <= 0 or n_bits % 8:
+        raise MeshmarkError(f"a text message needs a bit count that is a multiple of 8, not {n_bits}")
+    data = text.encode("utf-8")
+    if len(data) > n_bits // 8:
+        raise MeshmarkError(
+            f"message is {len(data)} bytes in UTF-8; {n_bits} bits hold at most {n_bits // 8}"
+        )
+    data = data.ljust(n_bits // 8, b"\0")
+    return np.unpackbits(np.frombuffer(data, dtype=np.uint8)).astype(np.int8)
+
+
+def to_hex(bits) -> str:
+    """Hex string of a bit array (length rounded up to whole digits, leading bits first)."""
+    bits = np.asarray(bits, dtype=np.int64).ravel()
+    pad = (-bits.size) % 4
+    bits = np.concatenate([np.zeros(pad, np.int64), bits])
+    return "".join(
+        f"{int(''.join(map(str, bits[i:i + 4])), 2):x}" for i in range(0, bits.size, 4)
+    )
+
+
+def to_message(bits) -> str:
+    """Decode bits as a zero-padded UTF-8 message (undecodable bytes replaced)."""
+    data = np.packbits(np.asarray(bits, dtype=np.uint8)).tobytes().rstrip(b"\0")
+    return data.decode("utf-8", errors="replace")
+
+
+def key_schedule(key: str | None, n_bits: int) -> tuple[np.ndarray, np.ndarray]:
+    """XOR mask and bit→bin permutation derived from a secret key by HMAC-SHA256.
+
+    Returns ``(mask, perm)``: payload bit ``i`` goes, XOR ``mask[i]``, into bin ``perm[i]``.
+    ``key=None`` gives the identity (no mask, bit i in bin i).
+    """
+    if key is None:
+        return np.zeros(n_bits, np.int8), np.arange(n_bits)
+    digest = hmac.new(key.encode("utf-8"), f"meshmark/v1/{n_bits}".encode(), hashlib.sha256)
+    rng = np.random.Generator(np.random.PCG64(int.from_bytes(digest.digest(), "big")))
+    mask = rng.integers(0, 2, n_bits).astype(np.int8)
+    perm = rng.permutation(n_bits)
+    return mask, perm
+
+
+def scramble(bits, key: str | None) -> np.ndarray:
+    """Payload bits → bin bits (what is embedded) under ``key``."""
+    bits = np.asarray(bits, dtype=np.int8)
+    mask, perm = key_schedule(key, bits.size)
+    out = np.empty_like(bits)
+    out[perm] = bits ^ mask
+    return out
+
+
+def unscramble(bin_values, key: str | None, *, signed: bool = False) -> np.ndarray:
+    """Bin values → payload order. Bits are un-masked; with ``signed`` the values are soft margins
+    whose sign is flipped where the mask is 1."""
+    bin_values = np.asarray(bin_values)
+    mask, perm = key_schedule(key, bin_values.size)
+    out = bin_values[perm]
+    if signed:
+        return np.where(mask == 1, -out, out)
+    return (out ^ mask).astype(np.int8)
+
+
+def correlation(w, w_read) -> float:
+    """Correlation of eq. 15 between two bit vectors.
+
+    Zero-variance guard: when either vector is constant, eq. 15 is 0/0. Then the result is +1 if the
+    vectors are equal, −1 if they are complementary, and 0 otherwise (no linear relation measurable).
+    """
+    w = np.asarray(w, dtype=np.float64)
+    v = np.asarray(w_read, dtype=np.float64)
+    if w.shape != v.shape or w.size == 0:
+        raise MeshmarkError("correlation needs two non-empty bit vectors of the same length")
+    dw, dv = w - w.mean(), v - v.mean()
+    den = np.sqrt((dw * dw).sum() * (dv * dv).sum())
+    if den == 0.0:
+        if np.array_equal(w, v):
+            return 1.0
+        if np.array_equal(w, 1.0 - v):
+            return -1.0
+        return 0.0
+    return float((dw * dv).sum() / den)
+
+
+@lru_cache(maxsize=256)
+def _null_tail(n1: int, n0: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted attainable correlations and P(corr >= value) for random fair bits, payload with n1 ones
+    and n0 zeros. Enumerates a ones read among the n1 and b among the n0 (independent binomials)."""
+    a = np.arange(n1 + 1)[:, None]
+    b = np.arange(n0 + 1)[None, :]
+    n, m = n1 + n0, a + b
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = (n * a - n1 * m) / np.sqrt(float(n1) * n0 * m * (n - m))
+    # The guard of `correlation`: a constant read vector (m = 0 or n) or a constant payload.
+    if n1 == 0 or n0 == 0:
+        corr = np.where((m == 0) & (n1 == 0) | (m == n) & (n0 == 0), 1.0,
+                        np.where((m == n) & (n1 == 0) | (m == 0) & (n0 == 0), -1.0, 0.0))
+    else:
+        corr = np.where((m == 0) | (m == n), 0.0, corr)
+    prob = binom.pmf(a, n1, 0.5) * binom.pmf(b, n0, 0.5)
+    corr, prob = np.round(corr.ravel(), 12), prob.ravel()
+    order = np.argsort(corr)
+    corr, prob = corr[order], prob[order]
+    values, start = np.unique(corr, return_index=True)
+    mass = np.add.reduceat(prob, start)
+    tail = np.cumsum(mass[::-1])[::-1]
+    return values, np.minimum(tail, 1.0)
+
+
+def null_tail_probability(corr: float, n1: int, n0: int) -> float:
+    """P(correlation >= corr) for independent fair bits against a payload with n1 ones, n0 zeros."""
+    if n1 + n0 == 0:
+        return 1.0
+    values, tail = _null_tail(int(n1), int(n0))
+    i = np.searchsorted(values, round(float(corr), 12) - 1e-12, side="left")
+    return float(tail[i]) if i < tail.size else 0.0
+
+
+def familywise(p: float, n_regions: int) -> float:
+    """Chance that at least one of ``n_regions`` independent regions reaches a level each has
+    probability ``p`` of reaching (Šidák)."""
+    n_regions = max(int(n_regions), 1)
+    return float(-np.expm1(n_regions * np.log1p(-min(p, 1.0)))) if p < 1.0 else 1.0
+
+
+def threshold(n1: int, n0: int, n_regions: int, false_positive_rate: float = 1e-6) -> float:
+    """Smallest attainable correlation τ with familywise(P(corr >= τ), n_regions) <= rate.
+
+    Returns ``inf`` when no correlation is rare enough (too few bits read).
+    """
+    values, tail = _null_tail(int(n1), int(n0))
+    ok = np.flatnonzero([familywise(p, n_regions) <= false_positive_rate for p in tail])
+    return float(values[ok[0]]) if ok.size else float("inf")

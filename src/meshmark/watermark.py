@@ -1,0 +1,470 @@
+"""Embed, extract and detect: Cho's histogram mark in every salient-point region (the paper's §II.B).
+
+Pipeline (the same on both sides, so extraction is blind):
+
+1. salient points (ADF maxima, :mod:`meshmark.saliency`) → geodesic Voronoi regions
+   (:mod:`meshmark.regions`); for ``method="global"`` (Cho et al. 2007) one region, the whole mesh;
+2. in every region: vertex norms ρ from the region centre, N bins over the range, and one payload bit per
+   bin (:mod:`meshmark.histogram`, eq. 7–13); the payload is scrambled and permuted by the key
+   (:mod:`meshmark.payload`);
+3. vertices move only radially from the centre, ``v' = c + (v − c)·ρ'/ρ``; faces, order and attributes
+   are untouched.
+
+Choices the paper leaves open, and why
+---------------------------------------
+* **Region centre: the area-weighted centroid of the region's vertices** (``centre="centroid"``). The
+  salient point itself would not move under embedding (its ρ is 0), but after noise or simplification
+  the detector may pick a neighbouring vertex: a shift of one edge length moves every norm by up to an
+  edge, several bins at N = 64. The centroid averages thousands of vertices, so noise, a shifted seed
+  and boundary jitter move it far less. Area weights make it a property of the surface rather than of
+  its sampling (simplification, subdivision).
+* **Bin statistics weighted by vertex area** (``weighting="area"``), for the same reason.
+* **ρ range: the region's min and max norm** (``range_quantiles=(0, 1)``, the paper's eq. 7–8); both
+  are fixed points of the power map, so embedding never changes the range.
+* **Closed-loop embedding.** The centroid moves when norms change, and the ADF maxima and Voronoi
+  boundaries can shift a little once the mesh is marked. So after embedding, the extractor is run on the
+  marked mesh; when any region does not read back every bit, the *original* mesh is marked again using
+  the regions, centres and ranges found on the marked one, up to ``embed_passes`` times. The fixed point
+  is reached in one or two passes: the geometry the extractor sees is then the geometry that was used.
+  :class:`EmbedReport` says, region by region, what the final marked mesh reads back.
+* **Regions too small** to give every bin ``min_bin_count`` vertices on average are not marked (and
+  reported); a mesh with no usable region is an error.
+* Every region carries the whole payload; detection takes the best region (eq. 15, exact null
+  distribution, Šidák over the regions read, see :mod:`meshmark.payload`) and the consensus is a soft
+  majority vote of the regions' bin margins.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from meshmark.errors import MeshmarkError
+from meshmark.histogram import BinReading, embed_bits, read_bits
+from meshmark.params import Params
+from meshmark.payload import (
+    correlation,
+    familywise,
+    key_schedule,
+    null_tail_probability,
+    scramble,
+    threshold,
+    to_hex,
+    unscramble,
+)
+from meshmark.regions import voronoi_regions
+from meshmark.saliency import salient_points
+from meshmark.spectral import lumped_mass
+
+Progress = Callable[[str], None] | None
+
+
+# --- the geometry both sides agree on --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Region:
+    """One carrier of the payload: its vertices, seed, centre and norm range."""
+
+    id: int
+    seed_vertex: int          # −1 for the global method
+    vertices: np.ndarray      # (r,) vertex indices
+    centre: np.ndarray        # (3,)
+    rho_range: tuple[float, float]
+
+
+def _check_arrays(V, F):
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+        raise MeshmarkError("watermarking needs vertices (n, 3) and triangles (m, 3)")
+    if not np.all(np.isfinite(V)):
+        raise MeshmarkError("vertices contain NaN or infinite coordinates")
+    return V, F
+
+
+def _vertex_weights(V, F, params: Params) -> np.ndarray:
+    if params.weighting == "count":
+        return np.ones(len(V))
+    return np.asarray(lumped_mass(V, F).diagonal(), dtype=np.float64)
+
+
+def _centre_and_range(V, idx, w, seed, params: Params):
+    if params.centre == "seed" and seed >= 0:
+        centre = V[seed].copy()
+    else:
+        ww = w[idx]
+        total = ww.sum()
+        centre = (V[idx] * ww[:, None]).sum(0) / total if total > 0 else V[idx].mean(0)
+    rho = np.linalg.norm(V[idx] - centre, axis=1)
+    lo, hi = params.range_quantiles
+    rng = (float(np.quantile(rho, lo)), float(np.quantile(rho, hi)))
+    return centre, rng
+
+
+def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tuple[Region, ...]:
+    """The regions, centres and norm ranges of a mesh — what embedding and extraction share.
+
+    Parameters
+    ----------
+    V : (n, 3) float — vertex positions.
+    F : (m, 3) int — triangles.
+    params : Params — method and detector settings.
+
+    Returns
+    -------
+    tuple of Region — in seed order (the detector's order), ids 0, 1, …
+    """
+    V, F = _check_arrays(V, F)
+    w = _vertex_weights(V, F, params)
+    referenced = np.unique(F)
+    if params.method == "global":
+        groups, seeds = [referenced], [-1]
+    else:
+        if progress:
+            progress("salient points")
+        kwargs = dict(params.saliency)
+        if params.n_regions is not None:
+            kwargs["n_points"] = params.n_regions
+        points = salient_points(V, F, **kwargs)
+        if progress:
+            progress("geodesic regions")
+        regions = voronoi_regions(V, F, points.indices)
+        groups, seeds = list(regions.vertices), [int(s) for s in regions.seeds]
+    out = []
+    for i, (idx, seed) in enumerate(zip(groups, seeds, strict=True)):
+        idx = np.asarray(idx, dtype=np.int64)
+        if idx.size < 2:
+            continue
+        centre, rng = _centre_and_range(V, idx, w, seed, params)
+        if rng[1] <= rng[0]:
+            continue
+        out.append(Region(id=i, seed_vertex=seed, vertices=idx, centre=centre, rho_range=rng))
+    return tuple(out)
+
+
+def _capacity(params: Params) -> int:
+    return params.n_bits * params.min_bin_count
+
+
+def _read_region(V, region: Region, w, params: Params) -> BinReading:
+    rho = np.linalg.norm(V[region.vertices] - region.centre, axis=1)
+    return read_bits(
+        rho, params.n_bits, rho_range=region.rho_range, weights=w[region.vertices],
+        min_count=params.min_bin_count, variant=params.variant, strength=params.strength,
+    )
+
+
+def _mark(V0, regions, bin_bits, w, params: Params) -> np.ndarray:
+    """Mark the original positions V0 region by region (eq. 7–12) with the given geometry."""
+    V = V0.copy()
+    for region in regions:
+        if region.vertices.size < _capacity(params):
+            continue
+        idx = region.vertices
+        d = V0[idx] - region.centre
+        rho = np.linalg.norm(d, axis=1)
+        rho_new, _ = embed_bits(
+            rho, bin_bits, params.strength, rho_range=region.rho_range, weights=w[idx],
+            min_count=params.min_bin_count, variant=params.variant,
+        )
+        with np.errstate(invalid="ignore", divide="ignore"):
+            scale = np.where(rho > 0, rho_new / rho, 1.0)
+        V[idx] = region.centre + d * scale[:, None]
+    return V
+
+
+# --- embedding -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RegionReport:
+    id: int
+    seed_vertex: int
+    n_vertices: int
+    marked: bool
+    bits_read_back: int       # bits of the payload the final marked mesh gives back in this region
+    erasures: int
+
+
+@dataclass(frozen=True)
+class EmbedReport:
+    """What embedding did, and what the marked mesh reads back (the extractor run on it)."""
+
+    method: str
+    n_bits: int
+    strength: float
+    payload: str              # hex
+    passes: int
+    regions: tuple[RegionReport, ...]
+    max_displacement: float
+    bbox_diagonal: float
+
+    @property
+    def n_regions(self) -> int:
+        return len(self.regions)
+
+    @property
+    def n_marked_regions(self) -> int:
+        return sum(r.marked for r in self.regions)
+
+    @property
+    def all_bits_read_back(self) -> bool:
+        return all(r.bits_read_back == self.n_bits for r in self.regions if r.marked)
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method, "n_bits": self.n_bits, "strength": self.strength,
+            "payload": self.payload, "passes": self.passes, "n_regions": self.n_regions,
+            "n_marked_regions": self.n_marked_regions,
+            "all_bits_read_back": self.all_bits_read_back,
+            "max_displacement": self.max_displacement,
+            "max_displacement_relative": self.max_displacement / self.bbox_diagonal,
+            "bbox_diagonal": self.bbox_diagonal,
+            "regions": [r.__dict__.copy() for r in self.regions],
+        }
+
+
+def _bits_array(payload, params: Params) -> np.ndarray:
+    bits = np.asarray(payload, dtype=np.int64).ravel()
+    if bits.size != params.n_bits or not np.all((bits == 0) | (bits == 1)):
+        raise MeshmarkError(f"payload must be {params.n_bits} bits of 0/1, got {bits.size} values")
+    return bits.astype(np.int8)
+
+
+def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
+                 progress: Progress = None) -> tuple[np.ndarray, EmbedReport]:
+    """Watermark vertex positions (the paper's embedding, §II.B.3).
+
+    Parameters
+    ----------
+    V : (n, 3) float — original positions (not modified).
+    F : (m, 3) int — triangles.
+    payload : (N,) bits — ``params.n_bits`` of them (see :func:`meshmark.payload.parse_hex`).
+    key : str, optional — secret key; None is the paper's plain method.
+    params : Params
+
+    Returns
+    -------
+    V_marked : (n, 3) float64 — only positions of marked regions change.
+    report : EmbedReport
+    """
+    V0, F = _check_arrays(V, F)
+    bits = _bits_array(payload, params)
+    bin_bits = scramble(bits, key)
+    regions = analyse(V0, F, params, progress=progress)
+    if not any(r.vertices.size >= _capacity(params) for r in regions):
+        biggest = max((r.vertices.size for r in regions), default=0)
+        raise MeshmarkError(
+            f"mesh too small to hold {params.n_bits} bits: its largest region has {biggest} vertices, "
+            f"a region needs at least {_capacity(params)} ({params.min_bin_count} per bin)"
+        )
+    passes = 0
+    marked = V0
+    for passes in range(1, params.embed_passes + 1):  # noqa: B007 (passes reported)
+        if progress:
+            progress(f"embedding (pass {passes})")
+        marked = _mark(V0, regions, bin_bits, _vertex_weights(V0, F, params), params)
+        if progress:
+            progress(f"verifying (pass {passes})")
+        found = analyse(marked, F, params, progress=None)
+        readings = _read_all(marked, F, found, params)
+        good = all(
+            np.array_equal(r.bits, bin_bits) and not r.erased.any()
+            for reg, r in zip(found, readings, strict=True)
+            if reg.vertices.size >= _capacity(params)
+        )
+        if good and len(found) == len(regions):
+            regions = found
+            break
+        regions = found
+    # Report from what extraction sees on the final marked mesh.
+    found = analyse(marked, F, params) if regions is not found else found
+    readings = _read_all(marked, F, found, params)
+    reports = []
+    for reg, r in zip(found, readings, strict=True):
+        ok = ~r.erased & (r.bits == bin_bits)
+        reports.append(RegionReport(
+            id=reg.id, seed_vertex=reg.seed_vertex, n_vertices=int(reg.vertices.size),
+            marked=bool(reg.vertices.size >= _capacity(params)),
+            bits_read_back=int(ok.sum()), erasures=r.n_erasures,
+        ))
+    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
+    report = EmbedReport(
+        method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
+        passes=passes, regions=tuple(reports),
+        max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
+    )
+    return marked, report
+
+
+def _read_all(V, F, regions, params: Params) -> list[BinReading]:
+    w = _vertex_weights(V, F, params)
+    return [_read_region(V, reg, w, params) for reg in regions]
+
+
+# --- extraction and detection ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RegionBits:
+    """The payload as read from one region, in payload order (key undone)."""
+
+    id: int
+    seed_vertex: int
+    n_vertices: int
+    bits: np.ndarray          # (N,) int8
+    erased: np.ndarray        # (N,) bool
+    margin: np.ndarray        # (N,) float, signed: >0 reads 1, ±1 at the embedding target
+
+    @property
+    def erasures(self) -> int:
+        return int(self.erased.sum())
+
+
+@dataclass(frozen=True)
+class Extraction:
+    method: str
+    n_bits: int
+    regions: tuple[RegionBits, ...]
+    consensus: np.ndarray     # (N,) int8, soft majority vote over regions
+
+    @property
+    def consensus_hex(self) -> str:
+        return to_hex(self.consensus)
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method, "n_bits": self.n_bits, "consensus": self.consensus_hex,
+            "n_regions": len(self.regions),
+            "regions": [
+                {"id": r.id, "seed_vertex": r.seed_vertex, "n_vertices": r.n_vertices,
+                 "bits": to_hex(r.bits), "erasures": r.erasures}
+                for r in self.regions
+            ],
+        }
+
+
+def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
+                   progress: Progress = None) -> Extraction:
+    """Blind extraction (eq. 13) from every region of a suspect mesh."""
+    V, F = _check_arrays(V, F)
+    regions = analyse(V, F, params, progress=progress)
+    if progress:
+        progress("reading bins")
+    readings = _read_all(V, F, regions, params)
+    _, perm = key_schedule(key, params.n_bits)
+    out = []
+    votes = np.zeros(params.n_bits)
+    for reg, r in zip(regions, readings, strict=True):
+        bits = unscramble(r.bits, key)
+        erased = r.erased[perm]
+        margin = unscramble(r.margin, key, signed=True)
+        bits = np.where(erased, 0, bits).astype(np.int8)
+        votes += np.clip(margin, -1.0, 1.0)
+        out.append(RegionBits(id=reg.id, seed_vertex=reg.seed_vertex,
+                              n_vertices=int(reg.vertices.size), bits=bits, erased=erased,
+                              margin=margin))
+    return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
+                      consensus=(votes > 0).astype(np.int8))
+
+
+@dataclass(frozen=True)
+class RegionDetection:
+    id: int
+    seed_vertex: int
+    n_vertices: int
+    bits: str
+    erasures: int
+    correlation: float
+    p_value: float            # P(an unmarked region scores at least this), this region alone
+    detected: bool
+
+
+@dataclass(frozen=True)
+class Detection:
+    detected: bool
+    max_correlation: float
+    n_detected_regions: int
+    n_regions: int
+    threshold: float
+    false_positive_probability: float
+    consensus: str
+    regions: tuple[RegionDetection, ...]
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in (
+            "detected", "max_correlation", "n_detected_regions", "n_regions", "threshold",
+            "false_positive_probability", "consensus")}
+        d["regions"] = [r.__dict__.copy() for r in self.regions]
+        return d
+
+
+def detect_from(extraction: Extraction, payload, params: Params = Params()) -> Detection:
+    """Decide whether an extraction carries ``payload`` (eq. 15 with a stated false-positive rate).
+
+    A region is detected when, corrected for the number of regions read, the chance that an unmarked
+    mesh has any region correlating as well is at most ``params.false_positive_rate``.
+    """
+    bits = _bits_array(payload, params)
+    n_regions = max(len(extraction.regions), 1)
+    out, best_p = [], 1.0
+    for r in extraction.regions:
+        keep = ~r.erased
+        n1 = int(bits[keep].sum())
+        n0 = int(keep.sum()) - n1
+        corr = correlation(bits[keep], r.bits[keep]) if keep.any() else 0.0
+        p = null_tail_probability(corr, n1, n0) if keep.any() else 1.0
+        best_p = min(best_p, p)
+        out.append(RegionDetection(
+            id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
+            erasures=r.erasures, correlation=corr, p_value=p,
+            detected=familywise(p, n_regions) <= params.false_positive_rate,
+        ))
+    n1 = int(bits.sum())
+    tau = threshold(n1, params.n_bits - n1, n_regions, params.false_positive_rate)
+    max_corr = max((r.correlation for r in out), default=0.0)
+    fpp = familywise(best_p, n_regions)
+    n_det = sum(r.detected for r in out)
+    return Detection(
+        detected=n_det > 0, max_correlation=float(max_corr), n_detected_regions=n_det,
+        n_regions=len(out), threshold=tau, false_positive_probability=fpp,
+        consensus=extraction.consensus_hex, regions=tuple(out),
+    )
+
+
+def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
+                  progress: Progress = None) -> Detection:
+    return detect_from(extract_arrays(V, F, key=key, params=params, progress=progress), payload,
+                       params)
+
+
+# --- Mesh-level API ------------------------------------------------------------------------------
+
+
+def embed(mesh, payload, *, key: str | None = None, params: Params = Params(),
+          progress: Progress = None):
+    """Watermark a :class:`meshmark.mesh.Mesh`; returns ``(marked_mesh, EmbedReport)``.
+
+    Only vertex positions change: vertex order, faces and attributes are those of ``mesh``.
+    """
+    V, report = embed_arrays(mesh.vertices, mesh.faces, payload, key=key, params=params,
+                             progress=progress)
+    return mesh.with_vertices(V), report
+
+
+def extract(mesh, *, n_bits: int | None = None, key: str | None = None,
+            params: Params = Params(), progress: Progress = None) -> Extraction:
+    """Blind extraction from a :class:`meshmark.mesh.Mesh`."""
+    if n_bits is not None and n_bits != params.n_bits:
+        params = params.replace(n_bits=n_bits)
+    return extract_arrays(mesh.vertices, mesh.faces, key=key, params=params, progress=progress)
+
+
+def detect(mesh, payload, *, key: str | None = None, params: Params = Params(),
+           progress: Progress = None) -> Detection:
+    """Is ``payload`` in this :class:`meshmark.mesh.Mesh`? (see :func:`detect_from`)."""
+    return detect_arrays(mesh.vertices, mesh.faces, payload, key=key, params=params,
+                         progress=progress)

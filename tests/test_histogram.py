@@ -1,0 +1,100 @@
+"""Cho's histogram embedding on plain arrays of norms (eq. 7–13)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from meshmark.errors import MeshmarkError
+from meshmark.histogram import bin_of, embed_bits, read_bits
+
+
+def test_bins_follow_eq_7_to_10():
+    rho = np.array([1.0, 1.24, 1.25, 1.5, 1.99, 2.0])
+    index, x = bin_of(rho, 1.0, 2.0, 4)
+    np.testing.assert_array_equal(index, [0, 0, 1, 2, 3, 3])
+    np.testing.assert_allclose(x, [0.0, 0.96, 0.0, 0.0, 0.96, 1.0], atol=1e-12)
+    index, _ = bin_of(np.array([0.5, 2.5]), 1.0, 2.0, 4)
+    np.testing.assert_array_equal(index, [-1, -1])
+
+
+@pytest.mark.parametrize("variant,strength", [("mean", 0.05), ("mean", 0.2), ("variance", 0.2)])
+def test_round_trip_reaches_the_target(variant, strength):
+    rng = np.random.default_rng(1)
+    rho = rng.uniform(3.0, 5.0, 4000)
+    bits = rng.integers(0, 2, 64)
+    marked, k = embed_bits(rho, bits, strength, variant=variant)
+    reading = read_bits(marked, 64, variant=variant, strength=strength)
+    np.testing.assert_array_equal(reading.bits, bits)
+    # Every changed bin sits on its target (margin ±1); untouched bins (k == 1) are past it.
+    changed = k != 1.0
+    np.testing.assert_allclose(np.abs(reading.margin[changed]), 1.0, atol=1e-6)
+    assert np.all(np.abs(reading.margin[~changed]) >= 1.0)
+    # The range and the bin of every norm are kept (the map is monotone inside each bin).
+    assert marked.min() == rho.min() and marked.max() == rho.max()
+    np.testing.assert_array_equal(bin_of(marked, rho.min(), rho.max(), 64)[0],
+                                  bin_of(rho, rho.min(), rho.max(), 64)[0])
+
+
+def test_weights_change_the_statistic_and_still_round_trip():
+    rng = np.random.default_rng(2)
+    rho = rng.uniform(0.0, 1.0, 2000)
+    w = rng.uniform(0.1, 3.0, 2000)
+    bits = rng.integers(0, 2, 32)
+    marked, _ = embed_bits(rho, bits, 0.1, weights=w)
+    assert np.array_equal(read_bits(marked, 32, weights=w).bits, bits)
+
+
+def test_bins_past_target_are_untouched():
+    # Norms crowded at the top of each bin already read 1 with margin: embedding 1s changes nothing.
+    edges = np.arange(8)
+    rho = np.concatenate([e + np.array([0.0, 0.9, 0.95, 0.97, 0.99, 0.999]) for e in edges] + [[8.0]])
+    marked, k = embed_bits(rho, np.ones(8, int), 0.1, rho_range=(0.0, 8.0))
+    np.testing.assert_array_equal(marked, rho)
+    np.testing.assert_array_equal(k, 1.0)
+
+
+def test_sparse_bins_are_erasures_and_not_modified():
+    rho = np.concatenate([np.linspace(0, 0.49, 100), [0.75, 1.0]])  # upper half: 2 norms in 2 bins
+    marked, k = embed_bits(rho, [1, 0, 1, 1], 0.1, min_count=5)
+    reading = read_bits(marked, 4, min_count=5)
+    np.testing.assert_array_equal(reading.erased, [False, False, True, True])
+    assert reading.n_erasures == 2
+    np.testing.assert_array_equal(k[2:], 1.0)
+    np.testing.assert_array_equal(marked[100:], rho[100:])
+    np.testing.assert_array_equal(reading.bits[:2], [1, 0])
+
+
+def test_unmarked_uniform_norms_read_close_to_the_level():
+    rho = np.random.default_rng(3).uniform(0, 1, 200_000)
+    reading = read_bits(rho, 16)
+    assert np.all(np.abs(reading.statistic - 0.5) < 0.01)
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(MeshmarkError):
+        embed_bits(np.ones(10), [1, 0], 0.1)  # empty range
+    with pytest.raises(MeshmarkError):
+        embed_bits(np.linspace(0, 1, 10), [1, 2], 0.1)
+    with pytest.raises(MeshmarkError):
+        embed_bits(np.linspace(0, 1, 10), [1, 0], 0.7)
+    with pytest.raises(MeshmarkError):
+        read_bits(np.array([0.0, np.nan, 1.0]), 2)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    n_bits=st.integers(1, 64),
+    strength=st.floats(0.01, 0.3),
+    skew=st.floats(0.2, 5.0),
+)
+def test_round_trip_on_skewed_distributions(seed, n_bits, strength, skew):
+    rng = np.random.default_rng(seed)
+    rho = rng.uniform(0, 1, 60 * n_bits) ** skew
+    bits = rng.integers(0, 2, n_bits)
+    marked, _ = embed_bits(rho, bits, strength)
+    reading = read_bits(marked, n_bits, strength=strength)
+    ok = ~reading.erased
+    np.testing.assert_array_equal(reading.bits[ok], bits[ok])
+    assert np.all(np.isfinite(marked))
