@@ -68,8 +68,8 @@ def test_correlation_eq_15_and_its_guard():
     assert correlation(w, w) == pytest.approx(1.0)
     assert correlation(w, 1 - w) == pytest.approx(-1.0)
     assert correlation(w, np.array([1, 1, 1, 0])) == pytest.approx(np.corrcoef(w, [1, 1, 1, 0])[0, 1])
-    assert correlation(np.zeros(4), np.zeros(4)) == 1.0
-    assert correlation(np.zeros(4), np.ones(4)) == -1.0
+    assert correlation(np.zeros(4), np.zeros(4)) == 0.0
+    assert correlation(np.zeros(4), np.ones(4)) == 0.0
     assert correlation(w, np.ones(4)) == 0.0
 
 

@@ -23,6 +23,330 @@ def _print_json(obj) -> None:
 # (each helper adds its _cmd_* function here and registers it in build_parser below)
 
 
+
+def _progress(args):
+    """A tqdm spinner on stderr naming the current stage (None with --quiet)."""
+    if getattr(args, "quiet", False):
+        return None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=None, desc="meshmark", file=sys.stderr, leave=False,
+               bar_format="{desc} [{elapsed}]", mininterval=0.5)
+
+    def update(stage: str) -> None:
+        bar.set_description_str(f"meshmark: {stage}")
+        bar.update(0)
+
+    return update, bar.close
+
+
+def _params(args, **extra):
+    from meshmark.params import Params
+
+    changes = {}
+    if getattr(args, "bits", None) is not None:
+        changes["n_bits"] = args.bits
+    if getattr(args, "strength", None) is not None:
+        changes["strength"] = args.strength
+    if getattr(args, "method", None) is not None:
+        changes["method"] = args.method
+    if getattr(args, "regions", None) is not None:
+        changes["n_regions"] = args.regions
+    changes.update(extra)
+    return Params(**changes)
+
+
+def _payload_bits(args, n_bits):
+    from meshmark.payload import parse_hex, parse_message
+
+    if getattr(args, "message", None) is not None:
+        return parse_message(args.message, n_bits)
+    return parse_hex(args.payload, n_bits)
+
+
+def _cmd_embed(args) -> int:
+    import os
+    from pathlib import Path
+
+    from meshmark.mesh import load_mesh, save_mesh
+    from meshmark.watermark import embed
+
+    src, dst = Path(args.input), Path(args.output)
+    if dst.exists() and os.path.samefile(src, dst) or src.resolve() == dst.resolve():
+        raise MeshmarkError(f"output {dst} is the input file: refusing to overwrite it")
+    if not dst.parent.resolve().is_dir():
+        raise MeshmarkError(f"output directory {dst.parent} does not exist")
+    if not os.access(dst.parent.resolve(), os.W_OK):
+        raise MeshmarkError(f"output directory {dst.parent} is not writable")
+    params = _params(args)
+    bits = _payload_bits(args, params.n_bits)
+    mesh = load_mesh(src)
+    update, close = _progress(args)
+    try:
+        marked, report = embed(mesh, bits, key=args.key, params=params, progress=update)
+    finally:
+        close()
+    save_mesh(marked, dst)
+    if args.report:
+        _write_json_atomic(args.report, report.to_dict())
+    if not args.quiet:
+        status = "all bits read back" if report.all_bits_read_back else "SOME BITS NOT READ BACK"
+        print(f"marked {report.n_marked_regions}/{report.n_regions} regions of {src.name} "
+              f"({status}); max displacement {report.max_displacement:.3g} "
+              f"({100 * report.max_displacement / report.bbox_diagonal:.3f} % of the diagonal) "
+              f"-> {dst}", file=sys.stderr)
+    return 0
+
+
+def _write_json_atomic(path, obj) -> None:
+    import os
+    import tempfile
+    from pathlib import Path
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent.resolve(), prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(obj, fh, indent=2, allow_nan=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _cmd_extract(args) -> int:
+    from meshmark.mesh import load_mesh
+    from meshmark.payload import to_hex
+    from meshmark.watermark import extract
+
+    params = _params(args)
+    mesh = load_mesh(args.input)
+    update, close = _progress(args)
+    try:
+        ext = extract(mesh, key=args.key, params=params, progress=update)
+    finally:
+        close()
+    if args.json:
+        _print_json(ext.to_dict())
+        return 0
+    print(ext.consensus_hex)
+    for r in ext.regions:
+        print(f"region {r.id}: seed {r.seed_vertex}, {r.n_vertices} vertices, bits {to_hex(r.bits)}"
+              f", {r.erasures} erasures")
+    return 0
+
+
+def _cmd_detect(args) -> int:
+    from meshmark.mesh import load_mesh
+    from meshmark.watermark import detect
+
+    params = _params(args)
+    bits = _payload_bits(args, params.n_bits)
+    mesh = load_mesh(args.input)
+    update, close = _progress(args)
+    try:
+        det = detect(mesh, bits, key=args.key, params=params, progress=update)
+    finally:
+        close()
+    if args.json:
+        _print_json(det.to_dict())
+    else:
+        verdict = "DETECTED" if det.detected else "not detected"
+        print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold {det.threshold:.3f}),"
+              f" {det.n_detected_regions}/{det.n_regions} regions, false-positive probability "
+              f"{det.false_positive_probability:.3g}")
+        for r in det.regions:
+            print(f"region {r.id}: seed {r.seed_vertex}, {r.n_vertices} vertices, "
+                  f"correlation {r.correlation:.3f}, {r.erasures} erasures"
+                  f"{', detected' if r.detected else ''}")
+    return 0 if det.detected else 1
+
+
+def _cmd_info(args) -> int:
+    from meshmark.mesh import check_mesh, load_mesh
+
+    mesh = load_mesh(args.mesh)
+    info = {"path": str(args.mesh), "format": mesh.format,
+            "n_file_faces": len(mesh._polygon_arrays()[0])}
+    info.update(check_mesh(mesh.vertices, mesh.faces).to_dict())
+    if args.json:
+        _print_json(info)
+        return 0
+    g = "n/a (non-manifold or non-orientable)" if info["genus"] is None else info["genus"]
+    attrs = ", ".join(f"{k} {tuple(v.shape[1:]) or ''}".strip()
+                      for k, v in mesh.vertex_attributes.items()) or "none"
+    print(f"{info['path']} ({info['format']})\n"
+          f"  vertices            {info['n_vertices']}\n"
+          f"  faces               {info['n_faces']} triangles"
+          f" ({info['n_file_faces']} faces in the file)\n"
+          f"  edges               {info['n_edges']}\n"
+          f"  components          {info['n_components']}\n"
+          f"  boundary loops      {info['n_boundary_loops']} ({info['n_boundary_edges']} edges)\n"
+          f"  non-manifold        {info['n_nonmanifold_edges']} edges, "
+          f"{info['n_nonmanifold_vertices']} vertices\n"
+          f"  unreferenced verts  {info['n_unreferenced_vertices']}\n"
+          f"  degenerate faces    {info['n_degenerate_faces']}\n"
+          f"  Euler char., genus  {info['euler_characteristic']}, {g}\n"
+          f"  closed / oriented   {info['is_closed']} / {info['is_oriented']}\n"
+          f"  bbox diagonal       {info['bbox_diagonal']:.6g}\n"
+          f"  vertex attributes   {attrs}")
+    return 0
+
+
+def _cmd_salient(args) -> int:
+    from meshmark.mesh import load_mesh
+    from meshmark.saliency import salient_points
+
+    mesh = load_mesh(args.mesh)
+    kw = {"n_points": args.n_points}
+    if args.t is not None:
+        kw["t"] = args.t
+    if args.k is not None:
+        kw["k"] = args.k
+    sp = salient_points(mesh.vertices, mesh.faces, **kw)
+    if args.json:
+        _print_json({"path": str(args.mesh), **sp.to_dict()})
+        return 0
+    print(f"{args.mesh}: {len(sp.indices)} salient points (t = {sp.t:g} / lambda2, "
+          f"lambda2 = {sp.lambda2:.6g})")
+    for i, p, a, q in zip(sp.indices, sp.positions, sp.adf, sp.persistence, strict=True):
+        print(f"  vertex {i:7d}  ({p[0]:.6g}, {p[1]:.6g}, {p[2]:.6g})  adf {a:.6g}  "
+              f"persistence {q:.3f}")
+    return 0
+
+
+def _region_colours(label):
+    """Distinct RGB (uint8) per region id: golden-ratio hues; unreachable (-1) grey."""
+    import colorsys
+
+    import numpy as np
+
+    p = int(label.max(initial=-1)) + 1
+    pal = np.array([colorsys.hsv_to_rgb((0.61803398875 * r) % 1.0, 0.75, 0.95) for r in range(p)]
+                   + [(0.5, 0.5, 0.5)]).reshape(-1, 3)
+    return np.round(pal[np.where(label >= 0, label, p)] * 255).astype(np.uint8)
+
+
+def _cmd_regions(args) -> int:
+    import numpy as np
+
+    from meshmark.mesh import load_mesh, mesh_from_arrays, save_mesh
+    from meshmark.regions import voronoi_regions
+    from meshmark.saliency import salient_points
+
+    mesh = load_mesh(args.mesh)
+    V, F = mesh.vertices, mesh.faces
+    sp = salient_points(V, F)
+    if len(sp.indices) == 0:
+        raise MeshmarkError(f"no salient points found on {args.mesh}")
+    reg = voronoi_regions(V, F, sp.indices)
+    if args.out:
+        save_mesh(mesh_from_arrays(V, F, vertex_attributes={"color": _region_colours(reg.label)}),
+                  args.out)
+    rows = []
+    for r in range(reg.n_regions):
+        d = reg.distance[reg.vertices[r]]
+        rows.append({"region": r, "seed": int(reg.seeds[r]), "n_vertices": int(len(reg.vertices[r])),
+                     "n_faces": int(len(reg.faces[r])),
+                     "max_distance": float(d.max()) if d.size else 0.0,
+                     "neighbours": [int(x) for x in reg.neighbours[r]]})
+    n_unreached = int(np.sum(reg.label < 0))
+    if args.json:
+        _print_json({"path": str(args.mesh), "n_vertices": int(len(V)), "n_faces": int(len(F)),
+                     "n_regions": reg.n_regions, "n_unreached_vertices": n_unreached,
+                     "regions": rows, "out": str(args.out) if args.out else None})
+        return 0
+    print(f"{args.mesh}: {reg.n_regions} geodesic Voronoi regions around the salient points"
+          + (f", {n_unreached} vertices unreached" if n_unreached else ""))
+    for row in rows:
+        print(f"  region {row['region']:2d}  seed {row['seed']:7d}  {row['n_vertices']:7d} vertices"
+              f"  {row['n_faces']:7d} faces  radius {row['max_distance']:.6g}"
+              f"  neighbours {row['neighbours']}")
+    if args.out:
+        print(f"wrote {args.out} (per-vertex region colours)")
+    return 0
+
+
+def _cmd_attack(args) -> int:
+    from meshmark import attacks
+    from meshmark.mesh import load_mesh, mesh_from_arrays, save_mesh
+
+    def percent(x, flag):
+        if not 0.0 <= x < 100.0:
+            raise MeshmarkError(f"{flag} takes a percentage in [0, 100), got {x:g}")
+        return x / 100.0
+
+    mesh = load_mesh(args.input)
+    V, F, seed = mesh.vertices, mesh.faces, args.seed
+    vmap = None  # for attacks that renumber vertices: carry the vertex attributes along
+    if args.noise is not None:
+        name = f"noise {args.noise:g}% ({args.noise_dist})"
+        V2, F2 = attacks.noise(V, F, args.noise, distribution=args.noise_dist, seed=seed)
+    elif args.smooth is not None:
+        name = f"smooth {args.smooth} iterations (step {args.step:g})"
+        V2, F2 = attacks.smooth(V, F, args.smooth, step=args.step)
+    elif args.quantize is not None:
+        name = f"quantize {args.quantize} bits"
+        V2, F2 = attacks.quantize(V, F, args.quantize)
+    elif args.rst:
+        name = "rst (random rotation, translation, uniform scale)"
+        V2, F2 = attacks.similarity(V, F, seed=seed)
+    elif args.simplify is not None:
+        name = f"simplify {args.simplify:g}% of faces ({args.simplify_method})"
+        V2, F2 = attacks.simplify(V, F, percent(args.simplify, "--simplify"),
+                                  method=args.simplify_method, seed=seed)
+    elif args.subdivide is not None:
+        name = f"subdivide ({args.subdivide})"
+        V2, F2 = attacks.subdivide(V, F, scheme=args.subdivide)
+    elif args.crop is not None:
+        name = f"crop {args.crop:g}% of the area with a plane"
+        V2, F2, vmap = attacks.crop_plane(V, F, percent(args.crop, "--crop"), seed=seed,
+                                          return_map=True)
+    elif args.crop_ball is not None:
+        name = f"crop: keep a geodesic ball of {args.crop_ball:g}% of the area"
+        if args.crop_ball <= 0:
+            raise MeshmarkError(f"--crop-ball takes a percentage in (0, 100), got {args.crop_ball:g}")
+        V2, F2, vmap = attacks.crop_ball(V, F, percent(args.crop_ball, "--crop-ball"), seed=seed,
+                                         return_map=True)
+    else:  # args.reorder (the group is required)
+        name = "reorder vertices and faces"
+        V2, F2, vmap = attacks.reorder(V, F, seed=seed, return_map=True)
+
+    if args.noise is not None or args.smooth is not None or args.quantize is not None or args.rst:
+        out = mesh.with_vertices(V2)  # only positions moved: keep the file's attributes/structure
+    else:
+        attrs = ({k: a[vmap] for k, a in mesh.vertex_attributes.items()} if vmap is not None
+                 else None)
+        out = mesh_from_arrays(V2, F2, vertex_attributes=attrs)
+    save_mesh(out, args.output)
+    summary = {"attack": name, "seed": seed, "input": str(args.input), "output": str(args.output),
+               "n_vertices": [mesh.n_vertices, out.n_vertices],
+               "n_faces": [mesh.n_faces, out.n_faces]}
+    if args.json:
+        _print_json(summary)
+    elif not args.quiet:
+        print(f"{name}: {mesh.n_vertices} V, {mesh.n_faces} F -> "
+              f"{out.n_vertices} V, {out.n_faces} F; wrote {args.output}")
+    return 0
+
+
+def _add_mark_options(p, *, payload: bool) -> None:
+    from meshmark.params import METHODS
+
+    if payload:
+        g = p.add_mutually_exclusive_group(required=True)
+        g.add_argument("--payload", metavar="HEX", help="payload as hex (bits/4 digits)")
+        g.add_argument("--message", metavar="TEXT", help="payload as a short UTF-8 message")
+    p.add_argument("--key", help="secret key (any string); none: the paper's plain method")
+    p.add_argument("--bits", type=int, default=None, help="payload length in bits (default 64)")
+    p.add_argument("--method", choices=METHODS, default=None,
+                   help="salient (the paper's regions, default) or global (Cho 2007)")
+    p.add_argument("--regions", type=int, default=None, help="number of salient regions")
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
+
+
 # --- parser ----------------------------------------------------------------------------------
 
 
@@ -31,10 +355,75 @@ def build_parser() -> argparse.ArgumentParser:
         prog="meshmark",
         description="Robust blind watermarking of 3D triangle meshes.",
     )
-    parser.add_argument("--quiet", action="store_true", help="no progress output on stderr")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     # registrations: one block per sub-command
+    p = sub.add_parser("embed", help="watermark a mesh")
+    p.add_argument("input", metavar="IN")
+    p.add_argument("output", metavar="OUT")
+    _add_mark_options(p, payload=True)
+    p.add_argument("--strength", type=float, default=None, help="alpha of eq. 11 (default 0.1)")
+    p.add_argument("--report", metavar="REPORT.json", help="write an embedding report")
+    p.set_defaults(func=_cmd_embed)
+
+    p = sub.add_parser("extract", help="read the payload from a mesh (blind)")
+    p.add_argument("input", metavar="IN")
+    _add_mark_options(p, payload=False)
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=_cmd_extract)
+
+    p = sub.add_parser("detect", help="is this payload in the mesh? exit 0 yes, 1 no, 2 error")
+    p.add_argument("input", metavar="IN")
+    _add_mark_options(p, payload=True)
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=_cmd_detect)
+
+    p = sub.add_parser("info", help="mesh statistics: counts, components, boundaries, genus")
+    p.add_argument("mesh", metavar="MESH")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("attack", help="apply one benchmark attack to a mesh (for robustness tests)")
+    p.add_argument("input", metavar="IN")
+    p.add_argument("output", metavar="OUT")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--noise", type=float, metavar="A",
+                   help="additive noise, A %% of the mean vertex distance to the centroid")
+    g.add_argument("--smooth", type=int, metavar="N", help="N iterations of Laplacian smoothing")
+    g.add_argument("--quantize", type=int, metavar="R", help="quantize coordinates to R bits")
+    g.add_argument("--simplify", type=float, metavar="P", help="remove P %% of faces (QEM)")
+    g.add_argument("--subdivide", choices=["midpoint", "loop"], help="one 1-to-4 subdivision")
+    g.add_argument("--crop", type=float, metavar="P", help="cut P %% of the area with a plane")
+    g.add_argument("--crop-ball", type=float, metavar="P",
+                   help="keep one geodesic ball holding P %% of the area")
+    g.add_argument("--rst", action="store_true", help="random rotation, translation and scale")
+    g.add_argument("--reorder", action="store_true", help="random vertex and face order")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--noise-dist", choices=["uniform", "gaussian"], default="uniform",
+                   help="noise distribution (default uniform, the benchmark's)")
+    p.add_argument("--step", type=float, default=0.03, help="smoothing step lambda (default 0.03)")
+    p.add_argument("--simplify-method", choices=["fast", "qslim"], default="fast",
+                   help="fast-simplification (default) or libigl qslim (slower, closer)")
+    p.add_argument("--json", action="store_true", help="one JSON summary object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
+    p.set_defaults(func=_cmd_attack)
+
+    p = sub.add_parser("salient", help="salient points: persistent maxima of the ADF (eq. 5)")
+    p.add_argument("mesh", metavar="MESH")
+    p.add_argument("--n-points", type=int, default=6, help="maximum number of points (default 6)")
+    p.add_argument("--t", type=float, default=None,
+                   help="diffusion time in units of 1/lambda2 (default 0.1)")
+    p.add_argument("--k", type=int, default=None, help="number of eigenpairs (default 60)")
+    p.add_argument("--json", action="store_true",
+                   help="one JSON object; its 'points' is a list of {index, position, adf}")
+    p.set_defaults(func=_cmd_salient)
+
+    p = sub.add_parser("regions", help="geodesic Voronoi regions around the salient points")
+    p.add_argument("mesh", metavar="MESH")
+    p.add_argument("--json", action="store_true", help="one JSON summary object on stdout")
+    p.add_argument("--out", metavar="COLOURED.ply", default=None,
+                   help="write a copy with per-vertex region colours")
+    p.set_defaults(func=_cmd_regions)
     return parser
 
 

@@ -22,7 +22,8 @@ Choices the paper leaves open, and why:
 * **Bins already past their target are left alone** (k = 1): the least distortion that carries the bit.
 * **Optional weights.** Means may be weighted (the watermark uses per-vertex area) so that a bin's
   statistic describes the surface rather than its sampling, which is what survives re-meshing.
-* **Sparse bins are erasures.** A bin with fewer than ``min_count`` vertices carries no reliable bit: it is
+* **Sparse bins are erasures.** A bin whose effective count (Kish, (Σw)²/Σw²) is below ``min_count``
+  carries no reliable bit: it is
   not modified at embedding and is reported as an erasure at extraction, never guessed.
 * Bins are half-open ``[lo, hi)`` with ``rho_max`` itself in the last bin; ρ̃ = 0 and ρ̃ = 1 are fixed
   points of the power map, so the range of a set is never changed by embedding.
@@ -33,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from meshmark.errors import MeshmarkError
 
@@ -119,6 +121,17 @@ def _prepare(rho, n_bits, rho_range, weights):
     return rho, rho_range, weights, index, normalised, counts
 
 
+def effective_counts(index, weights, n_bits) -> np.ndarray:
+    """Kish's effective sample size (Σw)²/Σw² per bin: the count for unit weights, fewer when a few
+    vertices carry most of the weight. A bin is read only when this reaches ``min_count``."""
+    inside = index >= 0
+    w = weights[inside]
+    s1 = np.bincount(index[inside], weights=w, minlength=n_bits)
+    s2 = np.bincount(index[inside], weights=w * w, minlength=n_bits)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(s2 > 0, s1 * s1 / s2, 0.0)
+
+
 def _to_signed(x):  # method II works on [-1, 1]
     return 2.0 * x - 1.0
 
@@ -184,7 +197,7 @@ def embed_bits(
 
     target = np.where(bits == 1, hi, lo)
     current = _weighted_bin_mean(_statistic(x, variant), index, weights, n_bits)
-    usable = counts >= min_count
+    usable = effective_counts(index, weights, n_bits) >= min_count
     # Bins already on the right side of their target keep k = 1 (no distortion).
     need = usable & np.where(bits == 1, current < hi, current > lo)
 
@@ -234,8 +247,95 @@ def read_bits(
     level, hi, _ = _levels(variant, strength)
     rho, _, weights, index, x, counts = _prepare(rho, n_bits, rho_range, weights)
     stat = _weighted_bin_mean(_statistic(x, variant), index, weights, n_bits)
-    erased = (counts < min_count) | ~np.isfinite(stat)
+    erased = (effective_counts(index, weights, n_bits) < min_count) | ~np.isfinite(stat)
     bits = np.where(erased, 0, stat > level).astype(np.int8)
     margin = np.where(erased, 0.0, (stat - level) / (hi - level))
     stat = np.where(erased, np.nan, stat)
     return BinReading(bits=bits, statistic=stat, margin=margin, counts=counts, erased=erased)
+
+
+# --- blind resynchronisation of the range ------------------------------------------------------------
+
+
+@njit(cache=True)
+def _sync_energy(rho, w, lo0, hi0, du, dv, n_bits, min_count, cap, level, variance):
+    """Mark energy Σ_n min(|s_n − level|, cap) over the bins of every candidate range
+    ``[lo0 + du[i], hi0 + dv[j]]``; bins with fewer than ``min_count`` norms count 0."""
+    out = np.empty((du.size, dv.size))
+    sums = np.zeros(n_bits)
+    wsum = np.zeros(n_bits)
+    w2sum = np.zeros(n_bits)
+    for i in range(du.size):
+        for j in range(dv.size):
+            lo = lo0 + du[i]
+            hi = hi0 + dv[j]
+            out[i, j] = -1.0
+            if hi <= lo:
+                continue
+            width = (hi - lo) / n_bits
+            sums[:] = 0.0
+            wsum[:] = 0.0
+            w2sum[:] = 0.0
+            for k in range(rho.size):
+                x = (rho[k] - lo) / width
+                if x < 0.0 or x > n_bits:
+                    continue
+                b = min(int(x), n_bits - 1)
+                f = x - b
+                if variance:
+                    f = (2.0 * f - 1.0) ** 2
+                sums[b] += w[k] * f
+                wsum[b] += w[k]
+                w2sum[b] += w[k] * w[k]
+            e = 0.0
+            for b in range(n_bits):
+                if wsum[b] > 0.0 and wsum[b] * wsum[b] >= min_count * w2sum[b]:
+                    e += min(abs(sums[b] / wsum[b] - level), cap)
+            out[i, j] = e
+    return out
+
+
+def synchronise(
+    rho,
+    n_bits: int,
+    rho_range: tuple[float, float],
+    *,
+    search: float = 3.0,
+    weights=None,
+    min_count: int = 5,
+    variant: str = "mean",
+    strength: float = 0.1,
+) -> tuple[float, float]:
+    """Find the norm range a marked set was embedded with, blindly, near a first estimate.
+
+    The extractor re-derives ``rho_range`` from the suspect mesh; after an attack (or the embedding's
+    own shift of the region centre) its ends move, and a shift of the top end by a fraction e of the
+    range moves bin n by e·n bin widths — at N = 64 a 0.2 % error already scrambles the upper bins.
+    Marked bins sit at ``level ± strength`` while unmarked ones scatter around ``level``, so the
+    range is searched that maximises the *mark energy* Σ_n min(|s_n − level|, 2α) — a statistic of
+    magnitudes only, blind to the payload, so the bits it yields stay fair coins on unmarked meshes.
+    Coarse grid (0.05 bin widths) over ±``search`` bin widths on both ends, then a fine grid (0.005);
+    ties go to the candidate nearest the estimate. ``search`` must stay below 1: moving both ends by
+    a whole bin width gives the same bins renumbered, with the same energy.
+
+    Returns
+    -------
+    (rho_min, rho_max) : the synchronised range (the estimate itself when ``search`` is 0).
+    """
+    if search <= 0:
+        return rho_range
+    level, hi_t, _ = _levels(variant, strength)
+    rho = np.ascontiguousarray(rho, dtype=np.float64)
+    w = np.ones_like(rho) if weights is None else np.ascontiguousarray(weights, dtype=np.float64)
+    lo, hi = float(rho_range[0]), float(rho_range[1])
+    width = (hi - lo) / n_bits
+    cap = 2.0 * (hi_t - level)
+    for step, span in ((0.05, search), (0.005, 0.05)):
+        offsets = np.arange(-span, span + step / 2, step) * width
+        energy = _sync_energy(rho, w, lo, hi, offsets, offsets, n_bits, min_count, cap, level,
+                              variant == "variance")
+        # Tie-break towards the estimate: a penalty far below any real energy difference.
+        penalty = 1e-9 * (offsets[:, None] ** 2 + offsets[None, :] ** 2) / width**2
+        i, j = np.unravel_index(np.argmax(energy - penalty), energy.shape)
+        lo, hi = lo + offsets[i], hi + offsets[j]
+    return lo, hi

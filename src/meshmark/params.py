@@ -30,8 +30,14 @@ class Params:
         as a tuple of (name, value) pairs so that the dataclass stays hashable.
     centre : "centroid" (area-weighted centroid of the region) or "seed" (the salient point).
     weighting : "area" (bin statistics weighted by vertex area) or "count" (Cho's plain mean).
+    boundary_taper : vertices weigh ``clip((d2 − d1) / h, 0, 1)`` with d1, d2 the geodesic distances to
+        the nearest and second-nearest seed and h this fraction of the region's mean d1, so that
+        vertices that change region under small perturbations carry no weight; 0 disables.
     range_quantiles : the norm range (ρ_min, ρ_max) of eq. 7–8 as quantiles of the region's norms;
         (0, 1) is the paper's min/max.
+    sync_search : at extraction, the norm range is searched within ± this many bin widths for the
+        one that maximises the mark energy (see :func:`meshmark.histogram.synchronise`); 0 disables.
+        Must stay below 1: shifting both ends by a whole bin gives the same bins renumbered.
     embed_passes : at most this many re-embeddings from the original, each using the regions, centres
         and ranges that extraction finds on the previous marked mesh, until every region reads back
         every bit.
@@ -46,8 +52,10 @@ class Params:
     n_regions: int | None = None
     saliency: tuple = field(default_factory=tuple)
     centre: str = "centroid"
-    weighting: str = "area"
+    weighting: str = "count"
+    boundary_taper: float = 0.25
     range_quantiles: tuple[float, float] = (0.0, 1.0)
+    sync_search: float = 0.5
     embed_passes: int = 4
     false_positive_rate: float = 1e-6
 

@@ -110,24 +110,30 @@ def unscramble(bin_values, key: str | None, *, signed: bool = False) -> np.ndarr
 
 
 def correlation(w, w_read) -> float:
-    """Correlation of eq. 15 between two bit vectors.
+    """Correlation between embedded and extracted bits (eq. 15), in [−1, 1].
 
-    Zero-variance guard: when either vector is constant, eq. 15 is 0/0. Then the result is +1 if the
-    vectors are equal, −1 if they are complementary, and 0 otherwise (no linear relation measurable).
+    corr = Σ (w_n − w̄)(w'_n − w̄') / sqrt(Σ (w_n − w̄)² · Σ (w'_n − w̄')²)
+
+    Zero variance: if either vector is constant, eq. 15 is 0/0 and the result is **0.0**, even when both
+    are the same constant: a constant vector says nothing about which bits were embedded, so a detector
+    must not reward it (an extractor that always read all ones would otherwise "detect" an all-ones
+    payload), and 0 is what a random guess scores. :func:`_null_tail` uses the same rule.
     """
-    w = np.asarray(w, dtype=np.float64)
-    v = np.asarray(w_read, dtype=np.float64)
-    if w.shape != v.shape or w.size == 0:
-        raise MeshmarkError("correlation needs two non-empty bit vectors of the same length")
-    dw, dv = w - w.mean(), v - v.mean()
-    den = np.sqrt((dw * dw).sum() * (dv * dv).sum())
-    if den == 0.0:
-        if np.array_equal(w, v):
-            return 1.0
-        if np.array_equal(w, 1.0 - v):
-            return -1.0
+    a = np.asarray(w, dtype=np.float64).reshape(-1)
+    b = np.asarray(w_read, dtype=np.float64).reshape(-1)
+    if a.size == 0 or a.shape != b.shape:
+        raise MeshmarkError(
+            f"correlation needs two non-empty bit vectors of equal length, got {a.size} and {b.size}"
+        )
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise MeshmarkError("correlation: bit vectors contain NaN or infinite values")
+    da, db = a - a.mean(), b - b.mean()
+    saa, sbb = float(da @ da), float(db @ db)
+    # relative tolerance: the floating-point residue of a constant vector is not variance
+    if saa <= 1e-24 * max(1.0, float(np.abs(a).max())) ** 2 * a.size or \
+            sbb <= 1e-24 * max(1.0, float(np.abs(b).max())) ** 2 * b.size:
         return 0.0
-    return float((dw * dv).sum() / den)
+    return float(np.clip(float(da @ db) / np.sqrt(saa * sbb), -1.0, 1.0))
 
 
 @lru_cache(maxsize=256)
@@ -139,12 +145,8 @@ def _null_tail(n1: int, n0: int) -> tuple[np.ndarray, np.ndarray]:
     n, m = n1 + n0, a + b
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = (n * a - n1 * m) / np.sqrt(float(n1) * n0 * m * (n - m))
-    # The guard of `correlation`: a constant read vector (m = 0 or n) or a constant payload.
-    if n1 == 0 or n0 == 0:
-        corr = np.where((m == 0) & (n1 == 0) | (m == n) & (n0 == 0), 1.0,
-                        np.where((m == n) & (n1 == 0) | (m == 0) & (n0 == 0), -1.0, 0.0))
-    else:
-        corr = np.where((m == 0) | (m == n), 0.0, corr)
+    # The guard of `correlation`: a constant read vector (m = 0 or n) or a constant payload scores 0.
+    corr = np.where((m == 0) | (m == n) | (n1 == 0) | (n0 == 0), 0.0, corr)
     prob = binom.pmf(a, n1, 0.5) * binom.pmf(b, n0, 0.5)
     corr, prob = np.round(corr.ravel(), 12), prob.ravel()
     order = np.argsort(corr)

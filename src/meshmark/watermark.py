@@ -37,12 +37,13 @@ Choices the paper leaves open, and why
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from meshmark.errors import MeshmarkError
-from meshmark.histogram import BinReading, embed_bits, read_bits
+from meshmark.geodesic import fast_marching
+from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise
 from meshmark.params import Params
 from meshmark.payload import (
     correlation,
@@ -66,13 +67,19 @@ Progress = Callable[[str], None] | None
 
 @dataclass(frozen=True)
 class Region:
-    """One carrier of the payload: its vertices, seed, centre and norm range."""
+    """One carrier of the payload: its vertices, their weights, seed, centre and norm range."""
 
     id: int
     seed_vertex: int          # −1 for the global method
     vertices: np.ndarray      # (r,) vertex indices
+    weights: np.ndarray       # (r,) weight of each vertex in the centre and the bin statistics
     centre: np.ndarray        # (3,)
     rho_range: tuple[float, float]
+
+    @property
+    def capacity(self) -> float:
+        """Effective number of vertices (sum of weights when weights are counts)."""
+        return float(self.weights.sum())
 
 
 def _check_arrays(V, F):
@@ -85,27 +92,54 @@ def _check_arrays(V, F):
     return V, F
 
 
-def _vertex_weights(V, F, params: Params) -> np.ndarray:
+def _base_weights(V, F, params: Params) -> np.ndarray:
     if params.weighting == "count":
         return np.ones(len(V))
     return np.asarray(lumped_mass(V, F).diagonal(), dtype=np.float64)
 
 
-def _centre_and_range(V, idx, w, seed, params: Params):
-    if params.centre == "seed" and seed >= 0:
-        centre = V[seed].copy()
-    else:
-        ww = w[idx]
-        total = ww.sum()
-        centre = (V[idx] * ww[:, None]).sum(0) / total if total > 0 else V[idx].mean(0)
-    rho = np.linalg.norm(V[idx] - centre, axis=1)
+def _boundary_taper(V, F, regions, params: Params) -> np.ndarray:
+    """Per-vertex weight in [0, 1] that fades to 0 at the geodesic Voronoi boundary.
+
+    ``(d2 − d1) / h`` clipped to [0, 1], with d1, d2 the distances to the nearest and second-nearest
+    seed and h = ``boundary_taper`` × the region's mean d1. A vertex that changes region under a
+    small perturbation has d2 ≈ d1 and so weighs ~0 on both sides: the centre and the bin statistics
+    do not jump when the boundary moves (measured: an unweighted cell centroid moved up to one bin
+    width after embedding alone, from 10–20 vertices changing cell).
+    """
+    n, seeds = len(V), regions.seeds
+    if len(seeds) < 2 or params.boundary_taper <= 0:
+        return np.ones(n)
+    dist = np.vstack([fast_marching(V, F, [int(s)])[0] for s in seeds])
+    dist.sort(axis=0)
+    gap = dist[1] - dist[0]
+    mean_d1 = np.array([np.mean(regions.distance[idx]) if idx.size else 1.0 for idx in regions.vertices])
+    h = params.boundary_taper * mean_d1[np.maximum(regions.label, 0)]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        taper = np.clip(gap / h, 0.0, 1.0)
+    return np.where(np.isfinite(taper), taper, 0.0)
+
+
+def _centroid(P, w):
+    total = w.sum()
+    return (P * w[:, None]).sum(0) / total if total > 0 else P.mean(0)
+
+
+def _norm_range(P, w, centre, params: Params) -> tuple[float, float]:
+    """ρ_min, ρ_max of eq. 7–8 over the region's inner vertices (weight ≥ ½ of the largest)."""
+    rho = np.linalg.norm(P - centre, axis=1)
+    inner = rho[w >= 0.5 * w.max()] if w.size else rho
     lo, hi = params.range_quantiles
-    rng = (float(np.quantile(rho, lo)), float(np.quantile(rho, hi)))
-    return centre, rng
+    return float(np.quantile(inner, lo)), float(np.quantile(inner, hi))
+
+
+def _centre_and_range(V, idx, w, seed, params: Params):
+    centre = V[seed].copy() if params.centre == "seed" and seed >= 0 else _centroid(V[idx], w)
+    return centre, _norm_range(V[idx], w, centre, params)
 
 
 def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tuple[Region, ...]:
-    """The regions, centres and norm ranges of a mesh — what embedding and extraction share.
+    """The regions, weights, centres and norm ranges of a mesh — what embedding and extraction share.
 
     Parameters
     ----------
@@ -118,10 +152,10 @@ def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tu
     tuple of Region — in seed order (the detector's order), ids 0, 1, …
     """
     V, F = _check_arrays(V, F)
-    w = _vertex_weights(V, F, params)
+    base = _base_weights(V, F, params)
     referenced = np.unique(F)
     if params.method == "global":
-        groups, seeds = [referenced], [-1]
+        groups, seeds, taper = [referenced], [-1], np.ones(len(V))
     else:
         if progress:
             progress("salient points")
@@ -133,15 +167,18 @@ def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tu
             progress("geodesic regions")
         regions = voronoi_regions(V, F, points.indices)
         groups, seeds = list(regions.vertices), [int(s) for s in regions.seeds]
+        taper = _boundary_taper(V, F, regions, params)
     out = []
     for i, (idx, seed) in enumerate(zip(groups, seeds, strict=True)):
         idx = np.asarray(idx, dtype=np.int64)
-        if idx.size < 2:
+        w = base[idx] * taper[idx]
+        if idx.size < 2 or not w.sum() > 0:
             continue
         centre, rng = _centre_and_range(V, idx, w, seed, params)
         if rng[1] <= rng[0]:
             continue
-        out.append(Region(id=i, seed_vertex=seed, vertices=idx, centre=centre, rho_range=rng))
+        out.append(Region(id=i, seed_vertex=seed, vertices=idx, weights=w, centre=centre,
+                          rho_range=rng))
     return tuple(out)
 
 
@@ -149,30 +186,57 @@ def _capacity(params: Params) -> int:
     return params.n_bits * params.min_bin_count
 
 
-def _read_region(V, region: Region, w, params: Params) -> BinReading:
+def _read_region(V, region: Region, params: Params) -> tuple[BinReading, Region]:
+    """Read a region's bins after synchronising its norm range; returns the reading and the region
+    with the range actually used."""
     rho = np.linalg.norm(V[region.vertices] - region.centre, axis=1)
-    return read_bits(
-        rho, params.n_bits, rho_range=region.rho_range, weights=w[region.vertices],
-        min_count=params.min_bin_count, variant=params.variant, strength=params.strength,
+    common = dict(weights=region.weights, min_count=params.min_bin_count, variant=params.variant,
+                  strength=params.strength)
+    rng = synchronise(rho, params.n_bits, region.rho_range, search=params.sync_search, **common)
+    region = replace(region, rho_range=rng)
+    return read_bits(rho, params.n_bits, rho_range=rng, **common), region
+
+
+def _mark_region(P, region: Region, bin_bits, centre, params: Params):
+    """Marked positions of one region's vertices P, norms taken from ``centre`` (eq. 7–12)."""
+    d = P - centre
+    rho = np.linalg.norm(d, axis=1)
+    rng = _norm_range(P, region.weights, centre, params)
+    rho_new, _ = embed_bits(
+        rho, bin_bits, params.strength, rho_range=rng, weights=region.weights,
+        min_count=params.min_bin_count, variant=params.variant,
     )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(rho > 0, rho_new / rho, 1.0)
+    return centre + d * scale[:, None]
 
 
-def _mark(V0, regions, bin_bits, w, params: Params) -> np.ndarray:
-    """Mark the original positions V0 region by region (eq. 7–12) with the given geometry."""
+def _mark(V0, regions, bin_bits, params: Params) -> np.ndarray:
+    """Mark the original positions V0 region by region with the given geometry.
+
+    Moving vertices radially moves the region's centroid, which is the centre the extractor will
+    measure from. So for the centroid centre the embedding solves the fixed point
+    ``c = centroid(mark(V0, c))`` by iteration (a few steps: the map is continuous, since ρ̃ = 0 and
+    ρ̃ = 1 are fixed points of the in-bin power map, and its shift is far below a bin width).
+    """
     V = V0.copy()
     for region in regions:
-        if region.vertices.size < _capacity(params):
+        if region.capacity < _capacity(params):
             continue
-        idx = region.vertices
-        d = V0[idx] - region.centre
-        rho = np.linalg.norm(d, axis=1)
-        rho_new, _ = embed_bits(
-            rho, bin_bits, params.strength, rho_range=region.rho_range, weights=w[idx],
-            min_count=params.min_bin_count, variant=params.variant,
-        )
-        with np.errstate(invalid="ignore", divide="ignore"):
-            scale = np.where(rho > 0, rho_new / rho, 1.0)
-        V[idx] = region.centre + d * scale[:, None]
+        P = V0[region.vertices]
+        centre = region.centre
+        for _ in range(20):
+            Q = _mark_region(P, region, bin_bits, centre, params)
+            if params.centre == "seed":
+                break
+            new_centre = _centroid(Q, region.weights)
+            step = np.linalg.norm(new_centre - centre)
+            centre = new_centre
+            if step <= 1e-9 * (region.rho_range[1] - region.rho_range[0]):
+                break
+        # The last Q was marked around the previous centre; mark once more around the fixed point.
+        V[region.vertices] = _mark_region(P, region, bin_bits, centre, params) \
+            if params.centre != "seed" else Q
     return V
 
 
@@ -231,6 +295,10 @@ def _bits_array(payload, params: Params) -> np.ndarray:
     bits = np.asarray(payload, dtype=np.int64).ravel()
     if bits.size != params.n_bits or not np.all((bits == 0) | (bits == 1)):
         raise MeshmarkError(f"payload must be {params.n_bits} bits of 0/1, got {bits.size} values")
+    if bits.min() == bits.max():
+        # eq. 15 has zero variance for a constant payload: it could never be detected.
+        raise MeshmarkError("payload has all bits equal: the correlation of eq. 15 cannot detect it; "
+                            "choose a payload with both 0s and 1s")
     return bits.astype(np.int8)
 
 
@@ -255,7 +323,7 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     bits = _bits_array(payload, params)
     bin_bits = scramble(bits, key)
     regions = analyse(V0, F, params, progress=progress)
-    if not any(r.vertices.size >= _capacity(params) for r in regions):
+    if not any(r.capacity >= _capacity(params) for r in regions):
         biggest = max((r.vertices.size for r in regions), default=0)
         raise MeshmarkError(
             f"mesh too small to hold {params.n_bits} bits: its largest region has {biggest} vertices, "
@@ -266,29 +334,30 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     for passes in range(1, params.embed_passes + 1):  # noqa: B007 (passes reported)
         if progress:
             progress(f"embedding (pass {passes})")
-        marked = _mark(V0, regions, bin_bits, _vertex_weights(V0, F, params), params)
+        marked = _mark(V0, regions, bin_bits, params)
         if progress:
             progress(f"verifying (pass {passes})")
         found = analyse(marked, F, params, progress=None)
-        readings = _read_all(marked, F, found, params)
+        readings, found = _read_all(marked, F, found, params)
         good = all(
             np.array_equal(r.bits, bin_bits) and not r.erased.any()
             for reg, r in zip(found, readings, strict=True)
-            if reg.vertices.size >= _capacity(params)
+            if reg.capacity >= _capacity(params)
         )
         if good and len(found) == len(regions):
             regions = found
             break
         regions = found
     # Report from what extraction sees on the final marked mesh.
-    found = analyse(marked, F, params) if regions is not found else found
-    readings = _read_all(marked, F, found, params)
+    if regions is not found:
+        found = analyse(marked, F, params)
+        readings, found = _read_all(marked, F, found, params)
     reports = []
     for reg, r in zip(found, readings, strict=True):
         ok = ~r.erased & (r.bits == bin_bits)
         reports.append(RegionReport(
             id=reg.id, seed_vertex=reg.seed_vertex, n_vertices=int(reg.vertices.size),
-            marked=bool(reg.vertices.size >= _capacity(params)),
+            marked=bool(reg.capacity >= _capacity(params)),
             bits_read_back=int(ok.sum()), erasures=r.n_erasures,
         ))
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
@@ -300,9 +369,10 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     return marked, report
 
 
-def _read_all(V, F, regions, params: Params) -> list[BinReading]:
-    w = _vertex_weights(V, F, params)
-    return [_read_region(V, reg, w, params) for reg in regions]
+def _read_all(V, F, regions, params: Params) -> tuple[list[BinReading], tuple[Region, ...]]:
+    """Readings of all regions, and the regions with their synchronised ranges."""
+    pairs = [_read_region(V, reg, params) for reg in regions]
+    return [p[0] for p in pairs], tuple(p[1] for p in pairs)
 
 
 # --- extraction and detection ------------------------------------------------------------------------
@@ -354,7 +424,7 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     regions = analyse(V, F, params, progress=progress)
     if progress:
         progress("reading bins")
-    readings = _read_all(V, F, regions, params)
+    readings, regions = _read_all(V, F, regions, params)
     _, perm = key_schedule(key, params.n_bits)
     out = []
     votes = np.zeros(params.n_bits)

@@ -1,0 +1,346 @@
+"""Salient points: local maxima of the Auto Diffusion Function (paper eq. 5).
+
+``ADF_t(x) = sum_i exp(-t lambda_i / lambda_2) h_i(x)^2`` is the heat-kernel diagonal ``K(x, x)`` at the
+time ``t / lambda_2``, built from the eigenpairs of eq. 1 (:func:`meshmark.spectral.eigenpairs`);
+``lambda_2`` is the first *non-zero* eigenvalue (one zero per connected component).
+
+Selection rule (defaults chosen by measurement on bunny, elephant and spot, see
+``benchmarks/bench_saliency.py`` and the numbers in its docstring):
+
+* "local" = the 1-ring graph neighbourhood, but maxima are **ranked by topological persistence**
+  (0-dimensional persistence of the super-level sets of the ADF on the edge graph, elder rule), not by
+  their raw ADF value.  A ripple created by noise or simplification has a tiny persistence however high
+  it sits, so persistence is what makes the same maxima come back; it also makes the result independent
+  of the mesh's vertex order except for exact ties.
+* maxima whose persistence is below ``min_persistence`` times the persistence range (``max - min`` of
+  the ADF) are not salient; of the rest at most ``n_points`` are kept, greedily in persistence order,
+  skipping any closer (Euclidean) than ``min_separation * sqrt(area)`` to one already kept.
+* on an open mesh, maxima within ``boundary_margin * sqrt(area)`` (Euclidean) of a boundary vertex are
+  ignored: the natural boundary condition raises the heat-kernel diagonal along a cut, which would
+  otherwise create spurious salient points there after cropping.
+* ties: vertices are swept in ADF-descending order, equal values ordered by vertex index (a last
+  resort; attacks do not preserve vertex order, but exact ties do not occur on real meshes).  A plateau
+  therefore yields one maximum, its first vertex in that order.
+
+Why these defaults (``t = 0.1``, k = 60, 6 points, persistence >= 2 %, separation 0.15 sqrt(area),
+boundary margin 0.05 sqrt(area)): a sweep (``python benchmarks/bench_saliency.py --sweep``) over
+t in {0.05, 0.1, 0.2, 0.4}, 6 or 8 points, separation {0.1, 0.15}, margin {0, 0.03, 0.05, 0.1}, scored on
+all three meshes after noise, smoothing, 30 % simplification and 30 % plane cuts from six directions.
+t = 0.1 with 6 points gave the best mean over the 18 cuts (87 %) with 100 % after noise, smoothing
+and simplification on every mesh; t = 0.05 lost points to noise/smoothing (83 %), t >= 0.2 lost more
+to cuts (<= 85 %), 8 points lost more everywhere (weaker maxima are less stable).  k = 60 and k = 100
+gave identical points at t = 0.1 (``exp(-0.1 lambda_60 / lambda_2) ~ 1e-3``) at half the cost.
+The margin made little difference (0 vs 0.05: 88 vs 87 % mean over cuts); it is kept because it is
+the principled guard against cut-induced maxima.  The measured shortfall: the +x cut of the elephant
+keeps 4 of its 6 points and one of them moves by ~4 % of the diagonal (3/4 found).
+
+Every quantity is intrinsic or a ratio of lengths (``t / lambda_2``, distances over ``sqrt(area)``,
+persistence over the ADF range), so the points are invariant to rigid motion and uniform scaling by
+construction.  ``SalientPoints.indices`` are ordered by ADF value, descending.
+
+For meshes above ``proxy_vertices`` vertices the spectrum is computed on a quadric-simplified proxy
+(fast-simplification) and each salient point is mapped back to the nearest vertex of the full mesh:
+the ADF at the scale used here is smooth, so the proxy loses nothing measurable, and the cost becomes
+bounded (see the benchmark for igea, 134k vertices).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from meshmark.errors import MeshmarkError
+from meshmark.spectral import _check_mesh, eigenpairs
+
+DEFAULT_T = 0.1
+DEFAULT_K = 60
+DEFAULT_N_POINTS = 6
+DEFAULT_MIN_PERSISTENCE = 0.02
+DEFAULT_MIN_SEPARATION = 0.15
+DEFAULT_BOUNDARY_MARGIN = 0.05
+DEFAULT_PROXY_VERTICES = 20000
+
+
+def _lambda2(eigenvalues: np.ndarray) -> float:
+    lam = np.asarray(eigenvalues, dtype=np.float64)
+    if lam.size == 0 or not np.all(np.isfinite(lam)):
+        raise MeshmarkError("eigenvalues must be a non-empty finite array")
+    scale = float(np.max(np.abs(lam)))
+    nz = lam[lam > 1e-8 * scale]
+    if nz.size == 0:
+        raise MeshmarkError("no non-zero eigenvalue: need more eigenpairs than components")
+    return float(nz.min())
+
+
+def adf(eigenvalues, eigenvectors, t: float) -> np.ndarray:
+    """Auto Diffusion Function of eq. 5, ``sum_i exp(-t lambda_i / lambda_2) h_i^2``.
+
+    Parameters
+    ----------
+    eigenvalues : (k,) array, ascending or not, >= 0
+    eigenvectors : (n, k) array, D-orthonormal columns
+    t : float > 0
+        Diffusion time in units of ``1 / lambda_2`` (``lambda_2`` = first non-zero eigenvalue).
+
+    Returns
+    -------
+    (n,) float64.  All terms are included, the zero eigenvalues too (a constant per component).
+    """
+    lam = np.asarray(eigenvalues, dtype=np.float64)
+    H = np.asarray(eigenvectors, dtype=np.float64)
+    if H.ndim != 2 or H.shape[1] != lam.size:
+        raise MeshmarkError(f"eigenvectors shape {H.shape} does not match {lam.size} eigenvalues")
+    if not (np.isfinite(t) and t > 0):
+        raise MeshmarkError(f"diffusion time t must be positive, got {t}")
+    w = np.exp(-float(t) * lam / _lambda2(lam))
+    return (H * H) @ w
+
+
+def _edge_graph(F: np.ndarray, n: int) -> sp.csr_matrix:
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    A = ((A + A.T) > 0).astype(np.int8).tocsr()
+    A.sort_indices()
+    return A
+
+
+@numba.njit(cache=True)
+def _find(parent, v):
+    r = v
+    while parent[r] != r:
+        r = parent[r]
+    while parent[v] != r:  # path compression
+        nxt = parent[v]
+        parent[v] = r
+        v = nxt
+    return r
+
+
+@numba.njit(cache=True)
+def _persistence(order, indptr, indices, f):
+    """0-dim super-level-set persistence on a graph; returns (is_max, persistence) per vertex."""
+    n = f.size
+    parent = np.full(n, -1, dtype=np.int64)
+    top = np.empty(n, dtype=np.int64)  # per root: its maximum vertex
+    rank = np.empty(n, dtype=np.int64)  # position in the sweep (earlier = higher)
+    for p in range(n):
+        rank[order[p]] = p
+    is_max = np.zeros(n, dtype=np.bool_)
+    pers = np.zeros(n, dtype=np.float64)
+    fmin = f[order[n - 1]]
+    for p in range(n):
+        v = order[p]
+        parent[v] = v
+        top[v] = v
+        seen = False
+        for q in range(indptr[v], indptr[v + 1]):
+            u = indices[q]
+            if parent[u] < 0:
+                continue
+            seen = True
+            ru = _find(parent, u)
+            rv = _find(parent, v)
+            if ru == rv:
+                continue
+            # elder rule: the component whose maximum came later dies here
+            if rank[top[ru]] < rank[top[rv]]:
+                old, young = ru, rv
+            else:
+                old, young = rv, ru
+            if is_max[top[young]]:
+                pers[top[young]] = f[top[young]] - f[v]
+            parent[young] = old
+        if not seen:
+            is_max[v] = True
+    for v in range(n):
+        if is_max[v] and _find(parent, v) == v and top[v] == v:
+            pers[v] = f[v] - fmin  # a component's global maximum never dies
+    return is_max, pers
+
+
+def maxima_persistence(F, f) -> tuple[np.ndarray, np.ndarray]:
+    """Local maxima of the vertex function ``f`` on the edge graph of ``F`` and their persistence.
+
+    Returns ``(indices, persistence)``, sorted by persistence descending (ties: higher ``f``, then
+    lower index).  Ties in ``f`` are swept in vertex-index order, so a plateau gives one maximum.
+    """
+    f = np.asarray(f, dtype=np.float64)
+    n = f.size
+    A = _edge_graph(np.asarray(F, dtype=np.int64), n)
+    order = np.lexsort((np.arange(n), -f)).astype(np.int64)
+    is_max, pers = _persistence(order, A.indptr.astype(np.int64), A.indices.astype(np.int64), f)
+    idx = np.flatnonzero(is_max)
+    srt = np.lexsort((idx, -f[idx], -pers[idx]))
+    return idx[srt], pers[idx][srt]
+
+
+def _boundary_vertices(F: np.ndarray) -> np.ndarray:
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    uniq, cnt = np.unique(e, axis=0, return_counts=True)
+    return np.unique(uniq[cnt == 1].ravel())
+
+
+def _climb(F, f, idx):
+    """Steepest ascent of each start vertex on the 1-ring graph of ``f`` (ties: lower index)."""
+    A = _edge_graph(F, f.size)
+    out = []
+    for i in idx:
+        while True:
+            nb = A.indices[A.indptr[i]:A.indptr[i + 1]]
+            j = nb[np.argmax(f[nb])]
+            if f[j] <= f[i]:
+                break
+            i = j
+        out.append(int(i))
+    return np.asarray(out, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class SalientPoints:
+    """Salient points of a mesh, ordered by ADF value descending.
+
+    Attributes
+    ----------
+    indices : (p,) int64 vertex indices into the mesh given to :func:`salient_points`
+    adf : (p,) float64 ADF at each point, times the total surface area (dimensionless, so the values
+        themselves are scale invariant; the ordering is that of eq. 5)
+    positions : (p, 3) float64 vertex positions
+    persistence : (p,) float64 persistence of each maximum over the ADF range, in (0, 1]
+    t : float diffusion time used, in units of ``1 / lambda_2``
+    lambda2 : float first non-zero eigenvalue of the mesh (of the proxy if one was used)
+    field : (n,) float64 area-normalised ADF at every vertex (nearest proxy vertex if a proxy was used)
+    """
+
+    indices: np.ndarray
+    adf: np.ndarray
+    positions: np.ndarray
+    persistence: np.ndarray
+    t: float
+    lambda2: float
+    field: np.ndarray
+
+    def to_dict(self) -> dict:
+        """JSON-ready form: ``{"t", "lambda2", "points": [{index, position, adf, persistence}]}``."""
+        return {
+            "t": float(self.t),
+            "lambda2": float(self.lambda2),
+            "points": [
+                {"index": int(i), "position": [float(x) for x in p], "adf": float(a),
+                 "persistence": float(s)}
+                for i, p, a, s in zip(self.indices, self.positions, self.adf, self.persistence,
+                                      strict=True)
+            ],
+        }
+
+
+def _select(V, F, field, area, n_points, min_persistence, min_separation, boundary_margin):
+    idx, pers = maxima_persistence(F, field)
+    rng = float(field.max() - field.min())
+    rel = pers / rng if rng > 0 else np.ones_like(pers)
+    keep = rel >= min_persistence
+    idx, rel = idx[keep], rel[keep]
+    scale = np.sqrt(area)
+    bnd = _boundary_vertices(F)
+    if bnd.size and boundary_margin > 0 and idx.size:
+        d, _ = cKDTree(V[bnd]).query(V[idx])
+        ok = d >= boundary_margin * scale
+        idx, rel = idx[ok], rel[ok]
+    chosen: list[int] = []
+    chosen_rel: list[float] = []
+    sep = min_separation * scale
+    for i, r in zip(idx, rel, strict=True):
+        if len(chosen) >= n_points:
+            break
+        if chosen and np.min(np.linalg.norm(V[chosen] - V[i], axis=1)) < sep:
+            continue
+        chosen.append(int(i))
+        chosen_rel.append(float(r))
+    return np.asarray(chosen, dtype=np.int64), np.asarray(chosen_rel, dtype=np.float64)
+
+
+def salient_points(V, F, *, n_points: int = DEFAULT_N_POINTS, t: float | None = None,
+                   k: int = DEFAULT_K, min_persistence: float = DEFAULT_MIN_PERSISTENCE,
+                   min_separation: float = DEFAULT_MIN_SEPARATION,
+                   boundary_margin: float = DEFAULT_BOUNDARY_MARGIN,
+                   proxy_vertices: int | None = DEFAULT_PROXY_VERTICES,
+                   eig: tuple[np.ndarray, np.ndarray] | None = None,
+                   refine_t: float | None = None) -> SalientPoints:
+    """Salient points: persistent local maxima of the ADF (eq. 5); see the module docstring.
+
+    Parameters
+    ----------
+    V, F : mesh arrays
+    n_points : int, default 6
+        Maximum number of points returned (the paper gets 5-8 regions per model).
+    t : float, optional
+        Diffusion time in units of ``1 / lambda_2``; default ``DEFAULT_T`` (0.1).  Larger = fewer,
+        broader features.
+    k : int, default 60
+        Number of eigenpairs (truncation of eq. 5; ``exp(-t lambda_k / lambda_2)`` is negligible).
+    min_persistence : float, default 0.02
+        Minimum persistence of a maximum, as a fraction of the ADF range.
+    min_separation : float, default 0.15
+        Minimum Euclidean distance between two points, in units of ``sqrt(area)``.
+    boundary_margin : float, default 0.05
+        Maxima closer than this (units of ``sqrt(area)``) to a boundary vertex are ignored.
+    proxy_vertices : int or None, default 20000
+        Above this many vertices, compute on a simplified proxy of this size (None = never).
+    eig : (eigenvalues, eigenvectors), optional
+        Precomputed eigenpairs of ``(V, F)`` (then ``k`` and ``proxy_vertices`` are ignored).
+    refine_t : float, optional
+        If given, move each selected maximum by steepest 1-ring ascent on the ADF at this smaller
+        time (scale-space refinement).  Off by default: with ``t / 3`` and k=100 it fixed the one
+        displaced point of the +x crop of the elephant but lowered the mean over six crop
+        directions (87 % -> 83 %), and needs more eigenpairs.
+
+    Returns
+    -------
+    SalientPoints
+    """
+    V, F = _check_mesh(V, F)
+    t = DEFAULT_T if t is None else float(t)
+    if not (np.isfinite(t) and t > 0):
+        raise MeshmarkError(f"diffusion time t must be positive, got {t}")
+    if int(n_points) < 1:
+        raise MeshmarkError(f"n_points must be at least 1, got {n_points}")
+    n = V.shape[0]
+    Vw, Fw = V, F
+    to_full = None
+    if eig is None and proxy_vertices is not None and n > proxy_vertices:
+        import fast_simplification
+
+        Vw, Fw = fast_simplification.simplify(V, F.astype(np.int32),
+                                              target_reduction=1.0 - proxy_vertices / n)
+        Vw = np.asarray(Vw, dtype=np.float64)
+        Fw = np.asarray(Fw, dtype=np.int64)
+        to_full = cKDTree(V)
+    if eig is None:
+        kk = min(int(k), Vw.shape[0] - 1)
+        lam, H = eigenpairs(Vw, Fw, kk)
+    else:
+        lam, H = eig
+    dbl = np.linalg.norm(np.cross(Vw[Fw[:, 1]] - Vw[Fw[:, 0]], Vw[Fw[:, 2]] - Vw[Fw[:, 0]]), axis=1)
+    area = 0.5 * float(dbl.sum())
+    field = adf(lam, H, t) * area
+    idx, rel = _select(Vw, Fw, field, area, int(n_points), min_persistence, min_separation,
+                       boundary_margin)
+    if refine_t is not None:
+        idx = _climb(Fw, adf(lam, H, float(refine_t)), idx)
+        _, first = np.unique(idx, return_index=True)  # two maxima may climb to one vertex
+        first = np.sort(first)
+        idx, rel = idx[first], rel[first]
+    vals = field[idx]
+    full_field = field
+    if to_full is not None:
+        _, idx = to_full.query(Vw[idx])
+        idx = np.asarray(idx, dtype=np.int64)
+        _, near = cKDTree(Vw).query(V)
+        full_field = field[near]
+    order = np.lexsort((idx, -vals))
+    idx, vals, rel = idx[order], vals[order], rel[order]
+    return SalientPoints(indices=idx, adf=vals, positions=V[idx].copy(), persistence=rel, t=t,
+                         lambda2=_lambda2(lam), field=full_field)
