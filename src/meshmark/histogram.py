@@ -174,7 +174,8 @@ def embed_bits(
     ----------
     rho : (n,) float — vertex norms.
     bits : (N,) array of 0/1 — one bit per bin, bin n carries ``bits[n]``.
-    strength : float — α of eq. 11, in (0, ½) for the mean variant, (0, 1) for the variance variant.
+    strength : float or (N,) floats — α of eq. 11 (per bin when an array), in (0, ½) for the mean
+        variant, (0, 1) for the variance variant.
     rho_range : (float, float), optional — the range cut into bins; default ``(rho.min(), rho.max())``.
         Norms outside it are returned unchanged.
     weights : (n,) float, optional — per-norm weights of the bin statistics (default: all 1, Cho's count).
@@ -190,9 +191,10 @@ def embed_bits(
     n_bits = bits.size
     if n_bits == 0 or not np.all((bits == 0) | (bits == 1)):
         raise MeshmarkError("bits must be a non-empty array of 0/1")
+    strength = np.broadcast_to(np.asarray(strength, dtype=np.float64), (n_bits,))
     level, hi, lo = _levels(variant, strength)
-    if not (0.0 < strength < (0.5 if variant == "mean" else 1.0)):
-        raise MeshmarkError(f"strength {strength} out of range for the {variant} variant")
+    if not np.all((0.0 < strength) & (strength < (0.5 if variant == "mean" else 1.0))):
+        raise MeshmarkError(f"strength {strength.max()} out of range for the {variant} variant")
     rho, (rmin, rmax), weights, index, x, counts = _prepare(rho, n_bits, rho_range, weights)
 
     target = np.where(bits == 1, hi, lo)

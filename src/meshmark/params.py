@@ -30,9 +30,14 @@ class Params:
         as a tuple of (name, value) pairs so that the dataclass stays hashable.
     centre : "centroid" (area-weighted centroid of the region) or "seed" (the salient point).
     weighting : "area" (bin statistics weighted by vertex area) or "count" (Cho's plain mean).
+    analysis_smoothing : the salient points, regions and weights are found on the mesh smoothed by one
+        implicit heat step of length this × √area (see :func:`meshmark.watermark.analysis_positions`);
+        the bins are read on the real positions. 0 disables.
     boundary_taper : vertices weigh ``clip((d2 − d1) / h, 0, 1)`` with d1, d2 the geodesic distances to
         the nearest and second-nearest seed and h this fraction of the region's mean d1, so that
         vertices that change region under small perturbations carry no weight; 0 disables.
+    anchor_radius : radius (× √area) of the neighbourhood whose ADF-weighted centroid stands in for a
+        salient vertex in the taper (see :func:`meshmark.watermark._anchors`); 0 uses the vertex.
     range_quantiles : the norm range (ρ_min, ρ_max) of eq. 7–8 as quantiles of the region's norms;
         (0, 1) is the paper's min/max.
     sync_search : at extraction, the norm range is searched within ± this many bin widths for the
@@ -41,6 +46,8 @@ class Params:
     embed_passes : at most this many re-embeddings from the original, each using the regions, centres
         and ranges that extraction finds on the previous marked mesh, until every region reads back
         every bit.
+    max_boost : bins that read back wrong (or weakly) are pushed harder in the next pass, up to this
+        multiple of ``strength`` (and always below the variant's limit).
     false_positive_rate : detection threshold: chance that an unmarked mesh is detected.
     """
 
@@ -53,10 +60,13 @@ class Params:
     saliency: tuple = field(default_factory=tuple)
     centre: str = "centroid"
     weighting: str = "count"
-    boundary_taper: float = 0.25
-    range_quantiles: tuple[float, float] = (0.0, 1.0)
+    analysis_smoothing: float = 0.01
+    boundary_taper: float = 0.5
+    anchor_radius: float = 0.02
+    range_quantiles: tuple[float, float] = (0.01, 0.99)
     sync_search: float = 0.5
-    embed_passes: int = 4
+    embed_passes: int = 6
+    max_boost: float = 3.0
     false_positive_rate: float = 1e-6
 
     def __post_init__(self):
@@ -74,6 +84,8 @@ class Params:
         lo, hi = self.range_quantiles
         if not (0.0 <= lo < hi <= 1.0):
             raise MeshmarkError(f"range quantiles must satisfy 0 <= lo < hi <= 1, got {lo}, {hi}")
+        if not (1.0 <= self.max_boost) or self.max_boost * self.strength >= top:
+            raise MeshmarkError(f"max_boost × strength must stay below {top}")
         if self.n_regions is not None and self.n_regions < 1:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
 

@@ -42,7 +42,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from meshmark.errors import MeshmarkError
-from meshmark.geodesic import fast_marching
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise
 from meshmark.params import Params
 from meshmark.payload import (
@@ -57,7 +56,7 @@ from meshmark.payload import (
 )
 from meshmark.regions import voronoi_regions
 from meshmark.saliency import salient_points
-from meshmark.spectral import lumped_mass
+from meshmark.spectral import cotan_stiffness, lumped_mass
 
 Progress = Callable[[str], None] | None
 
@@ -98,26 +97,89 @@ def _base_weights(V, F, params: Params) -> np.ndarray:
     return np.asarray(lumped_mass(V, F).diagonal(), dtype=np.float64)
 
 
-def _boundary_taper(V, F, regions, params: Params) -> np.ndarray:
-    """Per-vertex weight in [0, 1] that fades to 0 at the geodesic Voronoi boundary.
+def analysis_positions(V, F, params: Params = Params()) -> np.ndarray:
+    """The positions the region geometry is computed on: one implicit heat-flow step.
 
-    ``(d2 − d1) / h`` clipped to [0, 1], with d1, d2 the distances to the nearest and second-nearest
-    seed and h = ``boundary_taper`` × the region's mean d1. A vertex that changes region under a
-    small perturbation has d2 ≈ d1 and so weighs ~0 on both sides: the centre and the bin statistics
-    do not jump when the boundary moves (measured: an unweighted cell centroid moved up to one bin
-    width after embedding alone, from 10–20 vertices changing cell).
+    ``(D − t·Q) S = D V`` with Q, D of eq. 2–3 and ``t = (s·√area)²``, s = ``params.analysis_smoothing``.
+    Embedding adds radial ripples at the scale of a bin width (about one edge); seen through them,
+    Fast Marching distances, Voronoi boundaries and ADF maxima all shift a little, and a region whose
+    membership changes reads wrong bits. The smoothed surface hardly sees the ripples (nor 0.1 % noise),
+    so the salient points, regions and weights found on it are the same before and after embedding.
+    The bins themselves are always read on the real positions. ``s = 0`` returns V unchanged.
     """
-    n, seeds = len(V), regions.seeds
+    if params.analysis_smoothing <= 0:
+        return V
+    from scipy.sparse.linalg import factorized
+
+    Q = cotan_stiffness(V, F)
+    D = lumped_mass(V, F)
+    area = float(D.diagonal().sum())
+    t = (params.analysis_smoothing**2) * area
+    d = D.diagonal()
+    # Unreferenced vertices have no mass and no stiffness: keep them fixed (identity rows).
+    free = d > 0
+    A = (D - t * Q).tocsc()
+    A = A + __import__("scipy.sparse", fromlist=["diags"]).diags(np.where(free, 0.0, 1.0))
+    solve = factorized(A)
+    rhs = V * np.where(free, d, 1.0)[:, None]
+    return np.column_stack([solve(rhs[:, j]) for j in range(3)])
+
+
+def _anchors(S, points, area: float, params: Params) -> np.ndarray:
+    """A continuous stand-in for each salient vertex: the ADF-weighted centroid of its near-maximal
+    neighbourhood.
+
+    The ADF maximum can hop to a neighbouring vertex when the mesh is perturbed slightly (seen after
+    embedding alone), and every distance to the seed hops with it. The anchor
+    ``Σ w_v S_v / Σ w_v`` over the vertices within ``anchor_radius·√area`` of the seed, with
+    ``w_v = max(0, f_v − (f_max − Δ))²`` and Δ 5 % of the ADF spread in that ball, moves continuously
+    instead: two near-equal maxima both carry weight whichever one wins.
+    """
+    from scipy.spatial import cKDTree
+
+    out = points.positions.copy()
+    r = params.anchor_radius * np.sqrt(area)
+    if r <= 0:
+        return out
+    tree = cKDTree(S)
+    f = points.field
+    for i, seed in enumerate(points.indices):
+        ball = np.asarray(tree.query_ball_point(S[seed], r), dtype=np.int64)
+        fb = f[ball]
+        top = fb.max()
+        delta = 0.05 * (top - fb.min())
+        w = np.maximum(0.0, fb - (top - delta)) ** 2
+        if w.sum() > 0:
+            out[i] = (S[ball] * w[:, None]).sum(0) / w.sum()
+    return out
+
+
+def _boundary_taper(S, regions, anchors, params: Params) -> np.ndarray:
+    """Per-vertex weight in [0, 1] that fades to 0 towards the region boundary.
+
+    ``clip((e2 − e_own) / h, 0, 1)``: e_own is the Euclidean distance to the vertex's own seed, e2 the
+    smallest to any other seed, h = ``boundary_taper`` × the region's mean e_own. A vertex that can
+    change region under a small perturbation has e2 ≈ e_own and weighs ~0 on both sides, so the centre
+    and the bin statistics do not jump when the boundary moves. Euclidean rather than geodesic gaps:
+    they change only by the vertices' own displacement, while Fast Marching distances (and so the
+    geodesic gap) also change with the numerical error of the march on the perturbed triangles —
+    measured on the bunny, geodesic-gap weights moved by up to 0.17 after embedding alone and the
+    centroid by up to a bin width. Vertices Euclidean-nearer another seed than their own (possible on
+    curved shapes) weigh 0.
+    """
+    n, seeds = len(S), regions.seeds
     if len(seeds) < 2 or params.boundary_taper <= 0:
         return np.ones(n)
-    dist = np.vstack([fast_marching(V, F, [int(s)])[0] for s in seeds])
-    dist.sort(axis=0)
-    gap = dist[1] - dist[0]
-    mean_d1 = np.array([np.mean(regions.distance[idx]) if idx.size else 1.0 for idx in regions.vertices])
-    h = params.boundary_taper * mean_d1[np.maximum(regions.label, 0)]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        taper = np.clip(gap / h, 0.0, 1.0)
-    return np.where(np.isfinite(taper), taper, 0.0)
+    e = np.linalg.norm(S[:, None, :] - anchors[None, :, :], axis=2)  # (n, p)
+    label = np.maximum(regions.label, 0)
+    own = e[np.arange(n), label]
+    e[np.arange(n), label] = np.inf
+    gap = e.min(axis=1) - own
+    mean_own = np.bincount(label, weights=own, minlength=len(seeds)) / np.maximum(
+        np.bincount(label, minlength=len(seeds)), 1)
+    h = params.boundary_taper * mean_own[label]
+    taper = np.clip(gap / np.where(h > 0, h, 1.0), 0.0, 1.0)
+    return np.where(regions.label >= 0, taper, 0.0)
 
 
 def _centroid(P, w):
@@ -125,12 +187,29 @@ def _centroid(P, w):
     return (P * w[:, None]).sum(0) / total if total > 0 else P.mean(0)
 
 
+def _weighted_quantile(x, w, q):
+    """Quantile of x under weights w, linear in between (continuous in x and w)."""
+    order = np.argsort(x, kind="stable")
+    xs, ws = x[order], w[order]
+    cum = np.cumsum(ws) - 0.5 * ws
+    total = ws.sum()
+    return float(np.interp(q * total, cum, xs))
+
+
 def _norm_range(P, w, centre, params: Params) -> tuple[float, float]:
-    """ρ_min, ρ_max of eq. 7–8 over the region's inner vertices (weight ≥ ½ of the largest)."""
+    """ρ_min, ρ_max of eq. 7–8: weighted quantiles of the region's norms.
+
+    ``range_quantiles = (0, 1)`` is the paper's min and max over the vertices of positive weight.
+    Inner quantiles are continuous in the weights, so a vertex whose weight changes a little moves the
+    range a little instead of making it jump.
+    """
     rho = np.linalg.norm(P - centre, axis=1)
-    inner = rho[w >= 0.5 * w.max()] if w.size else rho
     lo, hi = params.range_quantiles
-    return float(np.quantile(inner, lo)), float(np.quantile(inner, hi))
+    pos = w > 0
+    rho, w = rho[pos], w[pos]
+    a = float(rho.min()) if lo <= 0 else _weighted_quantile(rho, w, lo)
+    b = float(rho.max()) if hi >= 1 else _weighted_quantile(rho, w, hi)
+    return a, b
 
 
 def _centre_and_range(V, idx, w, seed, params: Params):
@@ -154,6 +233,7 @@ def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tu
     V, F = _check_arrays(V, F)
     base = _base_weights(V, F, params)
     referenced = np.unique(F)
+    S = analysis_positions(V, F, params) if params.method == "salient" else V
     if params.method == "global":
         groups, seeds, taper = [referenced], [-1], np.ones(len(V))
     else:
@@ -162,12 +242,13 @@ def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tu
         kwargs = dict(params.saliency)
         if params.n_regions is not None:
             kwargs["n_points"] = params.n_regions
-        points = salient_points(V, F, **kwargs)
+        points = salient_points(S, F, **kwargs)
         if progress:
             progress("geodesic regions")
-        regions = voronoi_regions(V, F, points.indices)
+        regions = voronoi_regions(S, F, points.indices)
         groups, seeds = list(regions.vertices), [int(s) for s in regions.seeds]
-        taper = _boundary_taper(V, F, regions, params)
+        area = float(lumped_mass(S, F).diagonal().sum())
+        taper = _boundary_taper(S, regions, _anchors(S, points, area, params), params)
     out = []
     for i, (idx, seed) in enumerate(zip(groups, seeds, strict=True)):
         idx = np.asarray(idx, dtype=np.int64)
@@ -197,46 +278,50 @@ def _read_region(V, region: Region, params: Params) -> tuple[BinReading, Region]
     return read_bits(rho, params.n_bits, rho_range=rng, **common), region
 
 
-def _mark_region(P, region: Region, bin_bits, centre, params: Params):
-    """Marked positions of one region's vertices P, norms taken from ``centre`` (eq. 7–12)."""
+def _mark_region(P, region: Region, bin_bits, centre, rng, strength, params: Params):
+    """Marked positions of one region's vertices P, norms taken from ``centre`` (eq. 7–12).
+
+    Bins are marked down to 60 % of the effective count at which they are read, so that a bin whose
+    count drifts over the reading threshold is never read unmarked.
+    """
     d = P - centre
     rho = np.linalg.norm(d, axis=1)
-    rng = _norm_range(P, region.weights, centre, params)
     rho_new, _ = embed_bits(
-        rho, bin_bits, params.strength, rho_range=rng, weights=region.weights,
-        min_count=params.min_bin_count, variant=params.variant,
+        rho, bin_bits, strength, rho_range=rng, weights=region.weights,
+        min_count=0.6 * params.min_bin_count, variant=params.variant,
     )
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(rho > 0, rho_new / rho, 1.0)
     return centre + d * scale[:, None]
 
 
-def _mark(V0, regions, bin_bits, params: Params) -> np.ndarray:
+def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
     """Mark the original positions V0 region by region with the given geometry.
 
-    Moving vertices radially moves the region's centroid, which is the centre the extractor will
-    measure from. So for the centroid centre the embedding solves the fixed point
-    ``c = centroid(mark(V0, c))`` by iteration (a few steps: the map is continuous, since ρ̃ = 0 and
-    ρ̃ = 1 are fixed points of the in-bin power map, and its shift is far below a bin width).
+    Moving vertices radially moves the region's centroid and its norm quantiles, which the extractor
+    measures on the marked mesh. So the embedding solves the fixed point
+    ``(c, range) = measure(mark(V0; c, range))`` by iteration: a few steps, since the map is
+    continuous (ρ̃ = 0 and 1 are fixed points of the in-bin power map) and its shift is far below a
+    bin width. The extractor, measuring the marked region, then finds the centre and range used.
     """
     V = V0.copy()
     for region in regions:
         if region.capacity < _capacity(params):
             continue
         P = V0[region.vertices]
-        centre = region.centre
-        for _ in range(20):
-            Q = _mark_region(P, region, bin_bits, centre, params)
-            if params.centre == "seed":
+        centre, rng = region.centre, region.rho_range
+        strength = params.strength * (boost.get(region.id, 1.0) if boost else 1.0)
+        for _ in range(30):
+            Q = _mark_region(P, region, bin_bits, centre, rng, strength, params)
+            new_centre = centre if params.centre == "seed" else _centroid(Q, region.weights)
+            new_rng = _norm_range(Q, region.weights, new_centre, params)
+            step = max(np.linalg.norm(new_centre - centre), abs(new_rng[0] - rng[0]),
+                       abs(new_rng[1] - rng[1]))
+            converged = step <= 1e-7 * (rng[1] - rng[0])
+            centre, rng = new_centre, new_rng
+            if converged:
                 break
-            new_centre = _centroid(Q, region.weights)
-            step = np.linalg.norm(new_centre - centre)
-            centre = new_centre
-            if step <= 1e-9 * (region.rho_range[1] - region.rho_range[0]):
-                break
-        # The last Q was marked around the previous centre; mark once more around the fixed point.
-        V[region.vertices] = _mark_region(P, region, bin_bits, centre, params) \
-            if params.centre != "seed" else Q
+        V[region.vertices] = Q
     return V
 
 
@@ -249,8 +334,9 @@ class RegionReport:
     seed_vertex: int
     n_vertices: int
     marked: bool
-    bits_read_back: int       # bits of the payload the final marked mesh gives back in this region
-    erasures: int
+    bits_read_back: int       # bins of the final marked mesh that read their embedded bit
+    erasures: int             # bins too sparse to carry a bit (neither read nor counted as errors)
+    errors: int               # bins read, but not as embedded
 
 
 @dataclass(frozen=True)
@@ -276,7 +362,7 @@ class EmbedReport:
 
     @property
     def all_bits_read_back(self) -> bool:
-        return all(r.bits_read_back == self.n_bits for r in self.regions if r.marked)
+        return all(r.errors == 0 for r in self.regions if r.marked)
 
     def to_dict(self) -> dict:
         return {
@@ -331,19 +417,27 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
         )
     passes = 0
     marked = V0
+    boost: dict[int, np.ndarray] = {}
     for passes in range(1, params.embed_passes + 1):  # noqa: B007 (passes reported)
         if progress:
             progress(f"embedding (pass {passes})")
-        marked = _mark(V0, regions, bin_bits, params)
+        marked = _mark(V0, regions, bin_bits, params, boost)
         if progress:
             progress(f"verifying (pass {passes})")
         found = analyse(marked, F, params, progress=None)
         readings, found = _read_all(marked, F, found, params)
-        good = all(
-            np.array_equal(r.bits, bin_bits) and not r.erased.any()
-            for reg, r in zip(found, readings, strict=True)
-            if reg.capacity >= _capacity(params)
-        )
+        good = True
+        for reg, r in zip(found, readings, strict=True):
+            if reg.capacity < _capacity(params):
+                continue
+            # Bins read wrong, or right by less than half the target margin, get a stronger push
+            # next pass (informed embedding): geometry found on the marked mesh differs from the
+            # geometry used by a little, and this margin absorbs it.
+            wrong = ~r.erased & (r.bits != bin_bits)
+            weak = ~r.erased & (np.abs(r.margin) < 0.5)
+            good &= not wrong.any()
+            b = boost.setdefault(reg.id, np.ones(params.n_bits))
+            b[wrong | weak] = np.minimum(b[wrong | weak] * 1.5, params.max_boost)
         if good and len(found) == len(regions):
             regions = found
             break
@@ -359,6 +453,7 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
             id=reg.id, seed_vertex=reg.seed_vertex, n_vertices=int(reg.vertices.size),
             marked=bool(reg.capacity >= _capacity(params)),
             bits_read_back=int(ok.sum()), erasures=r.n_erasures,
+            errors=int((~r.erased & (r.bits != bin_bits)).sum()),
         ))
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     report = EmbedReport(
