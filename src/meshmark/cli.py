@@ -347,6 +347,44 @@ def _add_mark_options(p, *, payload: bool) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
 
 
+def _cmd_bench(args) -> int:
+    from pathlib import Path
+
+    from meshmark.bench import default_meshes, run_bench
+
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as exc:
+        raise MeshmarkError('the bench needs matplotlib: pip install "meshmark[bench]"') from exc
+    meshes = [Path(m) for m in args.meshes] or default_meshes()
+    for m in meshes:
+        if not m.is_file():
+            raise MeshmarkError(f"{m}: no such mesh file")
+    out = Path(args.out)
+    bar = None
+    update = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=None, file=sys.stderr, bar_format="{desc} [{elapsed}]", mininterval=0.5)
+
+        def update(stage: str) -> None:
+            bar.set_description_str(f"meshmark bench: {stage}")
+            bar.update(0)
+
+    command = "meshmark bench " + " ".join(
+        ([str(m) for m in args.meshes]) + ["--out", str(args.out)] + (["--quick"] if args.quick else []))
+    try:
+        results = run_bench(meshes, out, quick=args.quick, seed=args.seed, command=command,
+                            progress=update)
+    finally:
+        if bar is not None:
+            bar.close()
+    if not args.quiet:
+        print(f"bench done in {results['total_seconds']:.0f} s: {out / 'RESULTS.md'}", file=sys.stderr)
+    return 0
+
+
 # --- parser ----------------------------------------------------------------------------------
 
 
@@ -358,6 +396,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     # registrations: one block per sub-command
+    p = sub.add_parser("bench", help="reproduce the paper's Tables I-III and the benchmark grid")
+    p.add_argument("meshes", nargs="*", metavar="MESH", help="default: the paper meshes in ../shared/meshes")
+    p.add_argument("--out", default="bench-out", help="output directory (default bench-out)")
+    p.add_argument("--quick", action="store_true", help="two strengths per attack family, fewer samples")
+    p.add_argument("--seed", type=int, default=0, help="payload and attack seed")
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
+    p.set_defaults(func=_cmd_bench)
+
     p = sub.add_parser("embed", help="watermark a mesh")
     p.add_argument("input", metavar="IN")
     p.add_argument("output", metavar="OUT")
@@ -444,6 +490,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"meshmark: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
               file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `meshmark … --json | head`
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("meshmark: interrupted", file=sys.stderr)
         return 130

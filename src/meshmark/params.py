@@ -65,7 +65,7 @@ class Params:
     anchor_radius: float = 0.02
     range_quantiles: tuple[float, float] = (0.01, 0.99)
     sync_search: float = 0.5
-    embed_passes: int = 6
+    embed_passes: int = 10
     max_boost: float = 3.0
     false_positive_rate: float = 1e-6
 

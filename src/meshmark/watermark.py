@@ -310,14 +310,14 @@ def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
             continue
         P = V0[region.vertices]
         centre, rng = region.centre, region.rho_range
-        strength = params.strength * (boost.get(region.id, 1.0) if boost else 1.0)
+        strength = params.strength * (boost.get(region.seed_vertex, 1.0) if boost else 1.0)
         for _ in range(30):
             Q = _mark_region(P, region, bin_bits, centre, rng, strength, params)
             new_centre = centre if params.centre == "seed" else _centroid(Q, region.weights)
             new_rng = _norm_range(Q, region.weights, new_centre, params)
             step = max(np.linalg.norm(new_centre - centre), abs(new_rng[0] - rng[0]),
                        abs(new_rng[1] - rng[1]))
-            converged = step <= 1e-7 * (rng[1] - rng[0])
+            converged = step <= 1e-5 * (rng[1] - rng[0])
             centre, rng = new_centre, new_rng
             if converged:
                 break
@@ -432,11 +432,12 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
                 continue
             # Bins read wrong, or right by less than half the target margin, get a stronger push
             # next pass (informed embedding): geometry found on the marked mesh differs from the
-            # geometry used by a little, and this margin absorbs it.
+            # geometry used by a little, and this margin absorbs it. Keyed by seed vertex, since
+            # regions are numbered in ADF order, which near-equal maxima can swap.
             wrong = ~r.erased & (r.bits != bin_bits)
-            weak = ~r.erased & (np.abs(r.margin) < 0.5)
+            weak = ~r.erased & (np.abs(r.margin) < 0.7)
             good &= not wrong.any()
-            b = boost.setdefault(reg.id, np.ones(params.n_bits))
+            b = boost.setdefault(reg.seed_vertex, np.ones(params.n_bits))
             b[wrong | weak] = np.minimum(b[wrong | weak] * 1.5, params.max_boost)
         if good and len(found) == len(regions):
             regions = found
