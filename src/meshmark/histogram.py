@@ -341,3 +341,77 @@ def synchronise(
         i, j = np.unravel_index(np.argmax(energy - penalty), energy.shape)
         lo, hi = lo + offsets[i], hi + offsets[j]
     return lo, hi
+
+
+@njit(cache=True)
+def _centre_energy(P, w, centres, lo, hi, n_bits, min_count, cap, level, variance):
+    """Mark energy (as in :func:`_sync_energy`) of the norms from each candidate centre."""
+    out = np.empty(centres.shape[0])
+    sums = np.zeros(n_bits)
+    wsum = np.zeros(n_bits)
+    w2sum = np.zeros(n_bits)
+    width = (hi - lo) / n_bits
+    for c in range(centres.shape[0]):
+        sums[:] = 0.0
+        wsum[:] = 0.0
+        w2sum[:] = 0.0
+        for k in range(P.shape[0]):
+            dx = P[k, 0] - centres[c, 0]
+            dy = P[k, 1] - centres[c, 1]
+            dz = P[k, 2] - centres[c, 2]
+            x = (np.sqrt(dx * dx + dy * dy + dz * dz) - lo) / width
+            if x < 0.0 or x > n_bits:
+                continue
+            b = min(int(x), n_bits - 1)
+            f = x - b
+            if variance:
+                f = (2.0 * f - 1.0) ** 2
+            sums[b] += w[k] * f
+            wsum[b] += w[k]
+            w2sum[b] += w[k] * w[k]
+        e = 0.0
+        for b in range(n_bits):
+            if wsum[b] > 0.0 and wsum[b] * wsum[b] >= min_count * w2sum[b]:
+                e += min(abs(sums[b] / wsum[b] - level), cap)
+        out[c] = e
+    return out
+
+
+def synchronise_centre(
+    P,
+    centre,
+    n_bits: int,
+    rho_range: tuple[float, float],
+    *,
+    search: float = 0.3,
+    weights=None,
+    min_count: int = 5,
+    variant: str = "mean",
+    strength: float = 0.1,
+) -> np.ndarray:
+    """Find, blindly, the centre a marked set of points was embedded around, near an estimate.
+
+    Like :func:`synchronise` for the range: the centre is searched on a 7×7×7 grid within ±``search``
+    bin widths per axis, then on a finer one around the best, for the largest mark energy. A centre
+    off by a fraction of a bin width biases the norms of a curved patch (whose points all lie to one
+    side of its centroid) by that much, which is enough to flip bins pushed to ½ ± α.
+    """
+    centre = np.asarray(centre, dtype=np.float64)
+    if search <= 0:
+        return centre
+    level, hi_t, _ = _levels(variant, strength)
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    w = np.ones(len(P)) if weights is None else np.ascontiguousarray(weights, dtype=np.float64)
+    lo, hi = float(rho_range[0]), float(rho_range[1])
+    width = (hi - lo) / n_bits
+    cap = 2.0 * (hi_t - level)
+    axis = np.linspace(-1.0, 1.0, 7)
+    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    best = centre
+    for span in (search, search / 3.0):
+        cands = best + grid * span * width
+        energy = _centre_energy(P, w, cands, lo, hi, n_bits, min_count, cap, level,
+                                variant == "variance")
+        penalty = 1e-9 * ((cands - centre) ** 2).sum(1) / width**2
+        best = cands[int(np.argmax(energy - penalty))]
+    return best

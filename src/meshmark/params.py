@@ -38,11 +38,14 @@ class Params:
         vertices that change region under small perturbations carry no weight; 0 disables.
     anchor_radius : radius (× √area) of the neighbourhood whose ADF-weighted centroid stands in for a
         salient vertex in the taper (see :func:`meshmark.watermark._anchors`); 0 uses the vertex.
-    range_quantiles : the norm range (ρ_min, ρ_max) of eq. 7–8 as quantiles of the region's norms;
-        (0, 1) is the paper's min/max.
+    range_quantiles : (lo, hi): ρ_min is the weighted mean of the lowest ``lo`` of the weight mass of
+        the region's norms, ρ_max that of the highest ``1 − hi`` (tail means, continuous in the
+        weights); (0, 1) is the paper's min/max.
     sync_search : at extraction, the norm range is searched within ± this many bin widths for the
         one that maximises the mark energy (see :func:`meshmark.histogram.synchronise`); 0 disables.
         Must stay below 1: shifting both ends by a whole bin gives the same bins renumbered.
+    sync_centre : likewise for the region centre, within ± this many bin widths per axis
+        (:func:`meshmark.histogram.synchronise_centre`); 0 disables.
     embed_passes : at most this many re-embeddings from the original, each using the regions, centres
         and ranges that extraction finds on the previous marked mesh, until every region reads back
         every bit.
@@ -63,8 +66,9 @@ class Params:
     analysis_smoothing: float = 0.01
     boundary_taper: float = 0.5
     anchor_radius: float = 0.02
-    range_quantiles: tuple[float, float] = (0.01, 0.99)
+    range_quantiles: tuple[float, float] = (0.0, 0.98)
     sync_search: float = 0.5
+    sync_centre: float = 0.3
     embed_passes: int = 10
     max_boost: float = 3.0
     false_positive_rate: float = 1e-6

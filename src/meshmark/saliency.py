@@ -5,7 +5,7 @@ time ``t / lambda_2``, built from the eigenpairs of eq. 1 (:func:`meshmark.spect
 ``lambda_2`` is the first *non-zero* eigenvalue (one zero per connected component).
 
 Selection rule (defaults chosen by measurement on bunny, elephant and spot, see
-``benchmarks/bench_saliency.py`` and the numbers in its docstring):
+``benchmarks/bench_saliency.py`` and the figures below):
 
 * "local" = the 1-ring graph neighbourhood, but maxima are **ranked by topological persistence**
   (0-dimensional persistence of the super-level sets of the ADF on the edge graph, elder rule), not by
@@ -15,24 +15,55 @@ Selection rule (defaults chosen by measurement on bunny, elephant and spot, see
 * maxima whose persistence is below ``min_persistence`` times the persistence range (``max - min`` of
   the ADF) are not salient; of the rest at most ``n_points`` are kept, greedily in persistence order,
   skipping any closer (Euclidean) than ``min_separation * sqrt(area)`` to one already kept.
-* on an open mesh, maxima within ``boundary_margin * sqrt(area)`` (Euclidean) of a boundary vertex are
-  ignored: the natural boundary condition raises the heat-kernel diagonal along a cut, which would
-  otherwise create spurious salient points there after cropping.
+* **open meshes (a crop): Neumann/Dirichlet average.**  Eq. 1 with the cotan matrix has the natural
+  (Neumann) boundary condition: heat is reflected at a cut, so near it ``K(x, x)`` gains the mirror
+  term ``K(x, x*)`` (up to 2x at the cut), which creates spurious maxima along the cut, swallows real
+  maxima near it (their persistence dies into the cut's ridge) and inflates the ADF range (so every
+  relative persistence shrinks).  With the boundary vertices held at zero (Dirichlet) the same mirror
+  term appears with the opposite sign; the mean ``(K_N + K_D) / 2`` cancels it to first order (exact
+  for a straight cut of a flat sheet) and is the kernel of the uncut surface, locally.  This costs a
+  second eigen-solve on open meshes only (``boundary="mixed"``, the default; ``"neumann"`` = eq. 5
+  as written).  It also makes the ``boundary_margin`` guard unnecessary (default now 0).
+* **snap**: the discrete argmax of a flat ADF peak jumps between neighbouring vertices under
+  perturbations at the scale of one edge (the watermark's own embedding), which moves every region.
+  With ``snap="centroid"`` each maximum is replaced by the vertex nearest the ADF-weighted centroid
+  of its cap (vertices within ``0.03 sqrt(area)`` whose ADF is within 30 % of the ball's ADF drop of
+  the maximum); the centroid averages over tens of vertices and moves ~0.05-0.1 mean edge under such
+  a ripple (median, measured), against the argmax's all-or-nothing jumps.  No rounding rule can make
+  exact re-detection certain (an estimate next to the border of two vertex cells still flips).
 * ties: vertices are swept in ADF-descending order, equal values ordered by vertex index (a last
   resort; attacks do not preserve vertex order, but exact ties do not occur on real meshes).  A plateau
   therefore yields one maximum, its first vertex in that order.
 
-Why these defaults (``t = 0.1``, k = 60, 6 points, persistence >= 2 %, separation 0.15 sqrt(area),
-boundary margin 0.05 sqrt(area)): a sweep (``python benchmarks/bench_saliency.py --sweep``) over
-t in {0.05, 0.1, 0.2, 0.4}, 6 or 8 points, separation {0.1, 0.15}, margin {0, 0.03, 0.05, 0.1}, scored on
-all three meshes after noise, smoothing, 30 % simplification and 30 % plane cuts from six directions.
-t = 0.1 with 6 points gave the best mean over the 18 cuts (87 %) with 100 % after noise, smoothing
-and simplification on every mesh; t = 0.05 lost points to noise/smoothing (83 %), t >= 0.2 lost more
-to cuts (<= 85 %), 8 points lost more everywhere (weaker maxima are less stable).  k = 60 and k = 100
-gave identical points at t = 0.1 (``exp(-0.1 lambda_60 / lambda_2) ~ 1e-3``) at half the cost.
-The margin made little difference (0 vs 0.05: 88 vs 87 % mean over cuts); it is kept because it is
-the principled guard against cut-induced maxima.  The measured shortfall: the +x cut of the elephant
-keeps 4 of its 6 points and one of them moves by ~4 % of the diagonal (3/4 found).
+Measured (``python benchmarks/bench_saliency.py``; 2 % of the bbox diagonal; crop = 30 % plane cut,
+six directions; ripple = ``0.0015 diag * sin(2 pi |v - c| / (2 mean edge))`` along the normals):
+
+=================  =====  ======  ========  ======  ===========  =====================  ==============
+mesh               noise  smooth  simplify  ripple  crop mean    crop x+ x- y+ y- z+ z-  exact (6 rip.)
+=================  =====  ======  ========  ======  ===========  =====================  ==============
+bunny_12942v       100    100     100       100     95.8 (78)    100 100 100 75 100 100  100 % (36/36)
+elephant_12471v    100    100     100       100     100 (84)     100 in all six          83 % (30/36)
+spot_9511v         100    100     100       100     100 (100)    100 in all six          100 % (36/36)
+=================  =====  ======  ========  ======  ===========  =====================  ==============
+
+(in brackets: the previous defaults, ``t = 0.1``, Neumann, margin 0.05, argmax).  The one miss is a
+bunny point (v4188 region, back) that the y- cut moves by 2.8 % of the diagonal.
+
+Why these defaults (``python benchmarks/bench_saliency.py --sweep``, eigenpairs cached, every
+variant on all three meshes): the Neumann/Dirichlet average raised the mean over the 18 cuts from
+87 % to 97 % at ``t = 0.1`` (and the elephant x+ cut from 75 % to 100 %); with it a margin of 0.02 or
+0.05 *lost* points lying close to the cut (elephant z- 50 %), so the margin is 0.  Over t in
+{0.05, 0.07, 0.1, 0.14, 0.2}: 93, 94, 97, 98.6, 96 % mean over cuts, t < 0.1 losing points to noise
+and ripple, so ``t = 0.14``.  Normalising the time by the area instead of ``1 / lambda_2``
+(``tau = s * area``; ``lambda_2`` changes by up to 2.8x under a cut, the area by 0.7x) gave the same
+cut figures at the best ``s = 0.014`` (98.6 %) and no better exact re-detection, so eq. 5's
+``lambda_2`` normalisation is kept.  Climbing on a smaller ``t`` (``refine_t`` = 0.07, 0.1) lowered
+the cut mean (95, 97 %).  Exact same vertex over six ripples (36 points per mesh): argmax 75 / 97 /
+86 %, centroid snap 100 / 83 / 100 % (bunny / elephant / spot); a 1-ring plateau rule (choose, among
+1-ring vertices within a relative tolerance 1e-4..1e-2 of the maximum, the one nearest the ring's
+ADF centroid) gave 69-75 / 97 / 89-92 %; a weighted quadratic fit 53-81 / 94 / 81-92 %.
+8 points or a larger separation (0.2) lost cut repeatability.  k = 60 is ample at ``t = 0.14``
+(``exp(-0.14 lambda_60 / lambda_2) < 1e-4`` on these meshes).
 
 Every quantity is intrinsic or a ratio of lengths (``t / lambda_2``, distances over ``sqrt(area)``,
 persistence over the ADF range), so the points are invariant to rigid motion and uniform scaling by
@@ -56,12 +87,16 @@ from scipy.spatial import cKDTree
 from meshmark.errors import MeshmarkError
 from meshmark.spectral import _check_mesh, eigenpairs
 
-DEFAULT_T = 0.1
+DEFAULT_T = 0.14
 DEFAULT_K = 60
 DEFAULT_N_POINTS = 6
 DEFAULT_MIN_PERSISTENCE = 0.02
 DEFAULT_MIN_SEPARATION = 0.15
-DEFAULT_BOUNDARY_MARGIN = 0.05
+DEFAULT_BOUNDARY_MARGIN = 0.0
+DEFAULT_BOUNDARY = "mixed"
+DEFAULT_SNAP = "centroid"
+DEFAULT_SNAP_RADIUS = 0.03
+DEFAULT_SNAP_LEVEL = 0.3
 DEFAULT_PROXY_VERTICES = 20000
 
 
@@ -98,6 +133,21 @@ def adf(eigenvalues, eigenvectors, t: float) -> np.ndarray:
         raise MeshmarkError(f"diffusion time t must be positive, got {t}")
     w = np.exp(-float(t) * lam / _lambda2(lam))
     return (H * H) @ w
+
+
+def heat_diagonal(eigenvalues, eigenvectors, tau: float) -> np.ndarray:
+    """Heat-kernel diagonal ``K_tau(x, x) = sum_i exp(-tau lambda_i) h_i(x)^2`` at absolute time tau.
+
+    Eq. 5 is this at ``tau = t / lambda_2``; with Dirichlet eigenpairs (no zero eigenvalue) it is the
+    Dirichlet heat kernel, which :func:`adf` cannot normalise by ``lambda_2``.
+    """
+    lam = np.asarray(eigenvalues, dtype=np.float64)
+    H = np.asarray(eigenvectors, dtype=np.float64)
+    if H.ndim != 2 or H.shape[1] != lam.size:
+        raise MeshmarkError(f"eigenvectors shape {H.shape} does not match {lam.size} eigenvalues")
+    if not (np.isfinite(tau) and tau > 0):
+        raise MeshmarkError(f"diffusion time must be positive, got {tau}")
+    return (H * H) @ np.exp(-float(tau) * lam)
 
 
 def _edge_graph(F: np.ndarray, n: int) -> sp.csr_matrix:
@@ -199,6 +249,32 @@ def _climb(F, f, idx):
     return np.asarray(out, dtype=np.int64)
 
 
+def _snap(V, field, idx, radius, level):
+    """Move each maximum to the vertex nearest the centroid of the ADF cap around it.
+
+    The cap is the vertices within ``radius`` (Euclidean) of the maximum ``m`` whose ADF exceeds
+    ``f(m) - level * (f(m) - min of f in the ball)``, weighted by their excess.  The discrete argmax
+    of a flat peak jumps between neighbours under edge-scale perturbations (the watermark's own
+    embedding); the cap centroid is an average over many vertices and moves far less than an edge.
+    """
+    tree = cKDTree(V)
+    out = []
+    for m in idx:
+        nb = np.asarray(tree.query_ball_point(V[m], radius), dtype=np.int64)
+        if nb.size < 2:
+            out.append(int(m))
+            continue
+        fm = field[m]
+        w = np.maximum(field[nb] - (fm - level * (fm - field[nb].min())), 0.0)
+        if not w.sum() > 0:
+            out.append(int(m))
+            continue
+        c = (w[:, None] * V[nb]).sum(0) / w.sum()
+        d2 = np.sum((V[nb] - c) ** 2, axis=1)
+        out.append(int(nb[np.lexsort((nb, d2))[0]]))  # ties: lower index
+    return np.asarray(out, dtype=np.int64)
+
+
 @dataclass(frozen=True)
 class SalientPoints:
     """Salient points of a mesh, ordered by ADF value descending.
@@ -262,13 +338,25 @@ def _select(V, F, field, area, n_points, min_persistence, min_separation, bounda
     return np.asarray(chosen, dtype=np.int64), np.asarray(chosen_rel, dtype=np.float64)
 
 
+def _mixed_field(lam, H, dir_eig, tau, area):
+    """Area-normalised ADF at absolute time tau; with ``dir_eig``, the Neumann/Dirichlet average."""
+    f = heat_diagonal(lam, H, tau)
+    if dir_eig is not None:
+        f = 0.5 * (f + heat_diagonal(dir_eig[0], dir_eig[1], tau))
+    return f * area
+
+
 def salient_points(V, F, *, n_points: int = DEFAULT_N_POINTS, t: float | None = None,
                    k: int = DEFAULT_K, min_persistence: float = DEFAULT_MIN_PERSISTENCE,
                    min_separation: float = DEFAULT_MIN_SEPARATION,
                    boundary_margin: float = DEFAULT_BOUNDARY_MARGIN,
                    proxy_vertices: int | None = DEFAULT_PROXY_VERTICES,
                    eig: tuple[np.ndarray, np.ndarray] | None = None,
-                   refine_t: float | None = None) -> SalientPoints:
+                   refine_t: float | None = None,
+                   boundary: str = DEFAULT_BOUNDARY,
+                   eig_dirichlet: tuple[np.ndarray, np.ndarray] | None = None,
+                   snap: str = DEFAULT_SNAP, snap_radius: float = DEFAULT_SNAP_RADIUS,
+                   snap_level: float = DEFAULT_SNAP_LEVEL) -> SalientPoints:
     """Salient points: persistent local maxima of the ADF (eq. 5); see the module docstring.
 
     Parameters
@@ -277,25 +365,38 @@ def salient_points(V, F, *, n_points: int = DEFAULT_N_POINTS, t: float | None = 
     n_points : int, default 6
         Maximum number of points returned (the paper gets 5-8 regions per model).
     t : float, optional
-        Diffusion time in units of ``1 / lambda_2``; default ``DEFAULT_T`` (0.1).  Larger = fewer,
-        broader features.
+        Diffusion time in units of ``1 / lambda_2`` (Neumann ``lambda_2``); default ``DEFAULT_T``
+        (0.14).  Larger = fewer, broader features.
     k : int, default 60
         Number of eigenpairs (truncation of eq. 5; ``exp(-t lambda_k / lambda_2)`` is negligible).
     min_persistence : float, default 0.02
         Minimum persistence of a maximum, as a fraction of the ADF range.
     min_separation : float, default 0.15
         Minimum Euclidean distance between two points, in units of ``sqrt(area)``.
-    boundary_margin : float, default 0.05
-        Maxima closer than this (units of ``sqrt(area)``) to a boundary vertex are ignored.
+    boundary_margin : float, default 0
+        Maxima closer than this (units of ``sqrt(area)``) to a boundary vertex are ignored.  Not
+        needed with ``boundary="mixed"`` (and it cost points next to a cut, see module docstring).
     proxy_vertices : int or None, default 20000
         Above this many vertices, compute on a simplified proxy of this size (None = never).
     eig : (eigenvalues, eigenvectors), optional
-        Precomputed eigenpairs of ``(V, F)`` (then ``k`` and ``proxy_vertices`` are ignored).
+        Precomputed (Neumann) eigenpairs of ``(V, F)`` (then ``k`` and ``proxy_vertices`` are
+        ignored).
     refine_t : float, optional
         If given, move each selected maximum by steepest 1-ring ascent on the ADF at this smaller
-        time (scale-space refinement).  Off by default: with ``t / 3`` and k=100 it fixed the one
-        displaced point of the +x crop of the elephant but lowered the mean over six crop
-        directions (87 % -> 83 %), and needs more eigenpairs.
+        time (scale-space refinement).  Off by default (it lowered crop repeatability).
+    boundary : {"mixed", "neumann"}, default "mixed"
+        On a mesh with a boundary, "mixed" uses the average of the Neumann and the Dirichlet
+        heat-kernel diagonals (a second eigen-solve with the boundary vertices fixed); "neumann" is
+        eq. 5 as written.  Closed meshes are unaffected.
+    eig_dirichlet : (eigenvalues, eigenvectors), optional
+        Precomputed Dirichlet eigenpairs (boundary vertices fixed) to go with ``eig``.
+    snap : {"centroid", "argmax"}, default "centroid"
+        "centroid" moves each maximum to the vertex nearest the centroid of its ADF cap (see
+        ``_snap``); "argmax" keeps the discrete maximum vertex.
+    snap_radius : float, default 0.03
+        Radius of the cap ball, in units of ``sqrt(area)``.
+    snap_level : float, default 0.3
+        Cap = vertices within this fraction of the ball's ADF drop below the maximum.
 
     Returns
     -------
@@ -307,6 +408,13 @@ def salient_points(V, F, *, n_points: int = DEFAULT_N_POINTS, t: float | None = 
         raise MeshmarkError(f"diffusion time t must be positive, got {t}")
     if int(n_points) < 1:
         raise MeshmarkError(f"n_points must be at least 1, got {n_points}")
+    if boundary not in ("mixed", "neumann"):
+        raise MeshmarkError(f"boundary must be 'mixed' or 'neumann', got {boundary!r}")
+    if snap not in ("centroid", "argmax"):
+        raise MeshmarkError(f"snap must be 'centroid' or 'argmax', got {snap!r}")
+    if not (np.isfinite(snap_radius) and snap_radius > 0 and 0 < snap_level <= 1):
+        raise MeshmarkError(f"snap_radius must be > 0 and snap_level in (0, 1], got "
+                            f"{snap_radius}, {snap_level}")
     n = V.shape[0]
     Vw, Fw = V, F
     to_full = None
@@ -323,16 +431,32 @@ def salient_points(V, F, *, n_points: int = DEFAULT_N_POINTS, t: float | None = 
         lam, H = eigenpairs(Vw, Fw, kk)
     else:
         lam, H = eig
+    lam2 = _lambda2(lam)
+    dir_eig = None
+    if boundary == "mixed":
+        bnd = _boundary_vertices(Fw)
+        if bnd.size:
+            # Neumann raises K(x, x) next to a cut (the mirror image of the heat), Dirichlet lowers it
+            # by the same first-order amount: their mean is the kernel without the cut.
+            if eig_dirichlet is not None:
+                dir_eig = eig_dirichlet
+            else:
+                free = np.unique(Fw.ravel()).size - bnd.size
+                if free < 3:
+                    raise MeshmarkError("mesh has too few interior vertices for boundary='mixed'")
+                dir_eig = eigenpairs(Vw, Fw, min(lam.size, free - 1), dirichlet=bnd)
     dbl = np.linalg.norm(np.cross(Vw[Fw[:, 1]] - Vw[Fw[:, 0]], Vw[Fw[:, 2]] - Vw[Fw[:, 0]]), axis=1)
     area = 0.5 * float(dbl.sum())
-    field = adf(lam, H, t) * area
+    field = _mixed_field(lam, H, dir_eig, t / lam2, area)
     idx, rel = _select(Vw, Fw, field, area, int(n_points), min_persistence, min_separation,
                        boundary_margin)
     if refine_t is not None:
-        idx = _climb(Fw, adf(lam, H, float(refine_t)), idx)
-        _, first = np.unique(idx, return_index=True)  # two maxima may climb to one vertex
-        first = np.sort(first)
-        idx, rel = idx[first], rel[first]
+        idx = _climb(Fw, _mixed_field(lam, H, dir_eig, float(refine_t) / lam2, area), idx)
+    if snap == "centroid":
+        idx = _snap(Vw, field, idx, snap_radius * np.sqrt(area), snap_level)
+    _, first = np.unique(idx, return_index=True)  # two maxima may end on one vertex
+    first = np.sort(first)
+    idx, rel = idx[first], rel[first]
     vals = field[idx]
     full_field = field
     if to_full is not None:
@@ -343,4 +467,4 @@ def salient_points(V, F, *, n_points: int = DEFAULT_N_POINTS, t: float | None = 
     order = np.lexsort((idx, -vals))
     idx, vals, rel = idx[order], vals[order], rel[order]
     return SalientPoints(indices=idx, adf=vals, positions=V[idx].copy(), persistence=rel, t=t,
-                         lambda2=_lambda2(lam), field=full_field)
+                         lambda2=lam2, field=full_field)

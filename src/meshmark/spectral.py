@@ -163,7 +163,8 @@ def _superlu_opinv(A: sp.csc_matrix) -> LinearOperator:
 
 
 def eigenpairs(V, F, k: int, *, solver: str = "cholespy", threads: int | None = 1,
-               tol: float = 0.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+               tol: float = 0.0, seed: int = 0,
+               dirichlet=None) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` smallest generalised eigenpairs of ``-Q h = lambda D h`` (eq. 1).
 
     Parameters
@@ -181,6 +182,11 @@ def eigenpairs(V, F, k: int, *, solver: str = "cholespy", threads: int | None = 
         ARPACK relative tolerance (0 = machine precision, the default, for bit-stable output).
     seed : int
         Seed of the fixed ARPACK start vector.
+    dirichlet : array of vertex indices or (n,) bool mask, optional
+        Vertices held at ``h = 0`` (Dirichlet condition; e.g. the boundary of an open mesh).  The
+        problem is solved on the remaining vertices (rows/columns of the fixed ones removed from
+        ``-Q`` and ``D``); the fixed vertices get eigenvector entries 0.  Default: none (the natural
+        Neumann condition everywhere).
 
     Returns
     -------
@@ -200,7 +206,15 @@ def eigenpairs(V, F, k: int, *, solver: str = "cholespy", threads: int | None = 
         remap = np.full(n, -1, dtype=np.int64)
         remap[idx] = np.arange(idx.size)
         Vs, Fs = V[idx], remap[F]
-    ns = Vs.shape[0]
+    free = None
+    if dirichlet is not None:
+        fixed = np.zeros(n, dtype=bool)
+        fixed[np.asarray(dirichlet)] = True  # bool mask or index array
+        fixed = fixed if idx is None else fixed[idx]
+        if fixed.any():
+            free = np.flatnonzero(~fixed)
+    ns_all = Vs.shape[0]
+    ns = ns_all if free is None else free.size
     k = int(k)
     if k < 1 or k >= ns:
         raise MeshmarkError(f"number of eigenpairs k={k} must be in [1, {ns - 1}] for this mesh")
@@ -210,9 +224,12 @@ def eigenpairs(V, F, k: int, *, solver: str = "cholespy", threads: int | None = 
     if not area > 0.0:
         raise MeshmarkError("mesh has zero surface area")
     # vertices touching only zero-area faces would make D singular: floor their mass
-    d = np.maximum(d, 1e-12 * area / ns)
-    D = sp.diags(d, format="csc")
+    d = np.maximum(d, 1e-12 * area / ns_all)
     L = (-Q).tocsc()
+    if free is not None:
+        L = L[free][:, free].tocsc()
+        d = d[free]
+    D = sp.diags(d, format="csc")
     sigma = -0.05 / area
     A = (L - sigma * D).tocsc()
     rng = np.random.default_rng(seed)
@@ -240,6 +257,10 @@ def eigenpairs(V, F, k: int, *, solver: str = "cholespy", threads: int | None = 
     vecs = vecs * signs
     if not (np.all(np.isfinite(vals)) and np.all(np.isfinite(vecs))):
         raise MeshmarkError("eigen-solver produced non-finite values (degenerate mesh?)")
+    if free is not None:
+        full = np.zeros((ns_all, k))
+        full[free] = vecs
+        vecs = full
     if idx is not None:
         full = np.zeros((n, k))
         full[idx] = vecs

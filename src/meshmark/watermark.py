@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from meshmark.errors import MeshmarkError
-from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise
+from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
 from meshmark.params import Params
 from meshmark.payload import (
     correlation,
@@ -55,7 +55,7 @@ from meshmark.payload import (
     unscramble,
 )
 from meshmark.regions import voronoi_regions
-from meshmark.saliency import salient_points
+from meshmark.saliency import DEFAULT_N_POINTS, salient_points
 from meshmark.spectral import cotan_stiffness, lumped_mass
 
 Progress = Callable[[str], None] | None
@@ -187,28 +187,36 @@ def _centroid(P, w):
     return (P * w[:, None]).sum(0) / total if total > 0 else P.mean(0)
 
 
-def _weighted_quantile(x, w, q):
-    """Quantile of x under weights w, linear in between (continuous in x and w)."""
-    order = np.argsort(x, kind="stable")
+def _tail_mean(x, w, q, upper: bool) -> float:
+    """Weighted mean of the top (``upper``) or bottom fraction ``q`` of the weight mass of x.
+
+    Unlike a quantile, a small change of any weight moves it by a proportionally small amount even
+    where x has gaps (rings of equal norm on regular meshes), and unlike the max it does not jump
+    when a vertex at the extreme changes weight.
+    """
+    order = np.argsort(-x if upper else x, kind="stable")
     xs, ws = x[order], w[order]
-    cum = np.cumsum(ws) - 0.5 * ws
-    total = ws.sum()
-    return float(np.interp(q * total, cum, xs))
+    need = q * ws.sum()
+    cum = np.cumsum(ws)
+    take = np.minimum(ws, np.maximum(need - (cum - ws), 0.0))
+    return float((xs * take).sum() / take.sum())
 
 
 def _norm_range(P, w, centre, params: Params) -> tuple[float, float]:
-    """ρ_min, ρ_max of eq. 7–8: weighted quantiles of the region's norms.
+    """ρ_min, ρ_max of eq. 7–8.
 
-    ``range_quantiles = (0, 1)`` is the paper's min and max over the vertices of positive weight.
-    Inner quantiles are continuous in the weights, so a vertex whose weight changes a little moves the
-    range a little instead of making it jump.
+    ρ_min is the smallest norm of a vertex of positive weight (the paper's min; near the region
+    centre all weights are 1, so it is stable, and ρ̃ = 0 is a fixed point of the in-bin map).
+    ρ_max is the weighted mean of the top ``1 − range_quantiles[1]`` of the weight mass — the paper's
+    max when that fraction is 0. The max sits on the region boundary, where vertices come and go; the
+    tail mean moves continuously instead.
     """
     rho = np.linalg.norm(P - centre, axis=1)
-    lo, hi = params.range_quantiles
+    lo_q, hi_q = params.range_quantiles
     pos = w > 0
     rho, w = rho[pos], w[pos]
-    a = float(rho.min()) if lo <= 0 else _weighted_quantile(rho, w, lo)
-    b = float(rho.max()) if hi >= 1 else _weighted_quantile(rho, w, hi)
+    a = float(rho.min()) if lo_q <= 0 else _tail_mean(rho, w, lo_q, upper=False)
+    b = float(rho.max()) if hi_q >= 1 else _tail_mean(rho, w, 1.0 - hi_q, upper=True)
     return a, b
 
 
@@ -242,6 +250,11 @@ def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tu
         kwargs = dict(params.saliency)
         if params.n_regions is not None:
             kwargs["n_points"] = params.n_regions
+        else:
+            # Small meshes get fewer, larger regions: each should hold ~3× the vertices a full
+            # payload needs, or its bins are too sparse to carry bits.
+            kwargs["n_points"] = int(np.clip(referenced.size // (3 * _capacity(params)), 1,
+                                             DEFAULT_N_POINTS))
         points = salient_points(S, F, **kwargs)
         if progress:
             progress("geodesic regions")
@@ -270,11 +283,16 @@ def _capacity(params: Params) -> int:
 def _read_region(V, region: Region, params: Params) -> tuple[BinReading, Region]:
     """Read a region's bins after synchronising its norm range; returns the reading and the region
     with the range actually used."""
-    rho = np.linalg.norm(V[region.vertices] - region.centre, axis=1)
+    P = V[region.vertices]
     common = dict(weights=region.weights, min_count=params.min_bin_count, variant=params.variant,
                   strength=params.strength)
-    rng = synchronise(rho, params.n_bits, region.rho_range, search=params.sync_search, **common)
-    region = replace(region, rho_range=rng)
+    centre, rng = region.centre, region.rho_range
+    for _ in range(2 if params.sync_centre > 0 else 1):  # alternate: centre, then range
+        centre = synchronise_centre(P, centre, params.n_bits, rng, search=params.sync_centre,
+                                    **common)
+        rho = np.linalg.norm(P - centre, axis=1)
+        rng = synchronise(rho, params.n_bits, rng, search=params.sync_search, **common)
+    region = replace(region, centre=centre, rho_range=rng)
     return read_bits(rho, params.n_bits, rho_range=rng, **common), region
 
 
@@ -310,7 +328,8 @@ def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
             continue
         P = V0[region.vertices]
         centre, rng = region.centre, region.rho_range
-        strength = params.strength * (boost.get(region.seed_vertex, 1.0) if boost else 1.0)
+        strength = params.strength * (boost.get(V0[region.seed_vertex] if region.seed_vertex >= 0
+                                                 else None) if boost else 1.0)
         for _ in range(30):
             Q = _mark_region(P, region, bin_bits, centre, rng, strength, params)
             new_centre = centre if params.centre == "seed" else _centroid(Q, region.weights)
@@ -323,6 +342,30 @@ def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
                 break
         V[region.vertices] = Q
     return V
+
+
+class _Boosts:
+    """Per-bin strength multipliers of each region, found again by the position of its seed: a seed
+    may hop to a neighbouring vertex between passes, and regions are numbered in ADF order, which
+    near-equal maxima can swap."""
+
+    def __init__(self, radius: float, n_bits: int):
+        self.radius, self.n_bits = radius, n_bits
+        self.keys: list = []
+        self.values: list[np.ndarray] = []
+
+    def __bool__(self) -> bool:
+        return bool(self.values)
+
+    def get(self, position) -> np.ndarray:
+        for key, value in zip(self.keys, self.values, strict=True):
+            if (key is None and position is None) or (
+                    key is not None and position is not None
+                    and np.linalg.norm(key - position) <= self.radius):
+                return value
+        self.keys.append(position)
+        self.values.append(np.ones(self.n_bits))
+        return self.values[-1]
 
 
 # --- embedding -------------------------------------------------------------------------------------
@@ -415,10 +458,9 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
             f"mesh too small to hold {params.n_bits} bits: its largest region has {biggest} vertices, "
             f"a region needs at least {_capacity(params)} ({params.min_bin_count} per bin)"
         )
-    passes = 0
-    marked = V0
-    boost: dict[int, np.ndarray] = {}
-    for passes in range(1, params.embed_passes + 1):  # noqa: B007 (passes reported)
+    boost = _Boosts(radius=0.05 * float(np.linalg.norm(V0.max(0) - V0.min(0))), n_bits=params.n_bits)
+    best = None  # (errors, passes, marked, found, readings): the pass to keep
+    for passes in range(1, params.embed_passes + 1):
         if progress:
             progress(f"embedding (pass {passes})")
         marked = _mark(V0, regions, bin_bits, params, boost)
@@ -426,27 +468,27 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
             progress(f"verifying (pass {passes})")
         found = analyse(marked, F, params, progress=None)
         readings, found = _read_all(marked, F, found, params)
-        good = True
+        errors = 0
         for reg, r in zip(found, readings, strict=True):
             if reg.capacity < _capacity(params):
                 continue
-            # Bins read wrong, or right by less than half the target margin, get a stronger push
-            # next pass (informed embedding): geometry found on the marked mesh differs from the
-            # geometry used by a little, and this margin absorbs it. Keyed by seed vertex, since
-            # regions are numbered in ADF order, which near-equal maxima can swap.
+            # Bins read wrong, or right by less than 0.7 of the target margin, get a stronger push
+            # next pass (informed embedding): the geometry found on the marked mesh differs a little
+            # from the geometry used, and the margin absorbs it.
             wrong = ~r.erased & (r.bits != bin_bits)
             weak = ~r.erased & (np.abs(r.margin) < 0.7)
-            good &= not wrong.any()
-            b = boost.setdefault(reg.seed_vertex, np.ones(params.n_bits))
+            errors += int(wrong.sum())
+            b = boost.get(V0[reg.seed_vertex] if reg.seed_vertex >= 0 else None)
             b[wrong | weak] = np.minimum(b[wrong | weak] * 1.5, params.max_boost)
-        if good and len(found) == len(regions):
-            regions = found
+        if best is None or errors < best[0]:
+            best = (errors, passes, marked, found, readings)
+        if errors == 0 and len(found) == len(regions):
             break
         regions = found
+    # Keep the best pass (a seed that hops between two near-equal ADF maxima can make the last one
+    # worse than an earlier one); report what extraction sees on it.
+    _, passes, marked, found, readings = best
     # Report from what extraction sees on the final marked mesh.
-    if regions is not found:
-        found = analyse(marked, F, params)
-        readings, found = _read_all(marked, F, found, params)
     reports = []
     for reg, r in zip(found, readings, strict=True):
         ok = ~r.erased & (r.bits == bin_bits)

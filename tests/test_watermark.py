@@ -1,0 +1,160 @@
+"""Embed / extract / detect: round trips on real meshes, keys, false positives, distortion, bad input."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from meshmark import attacks
+from meshmark.errors import MeshmarkError
+from meshmark.mesh import load_mesh, save_mesh
+from meshmark.metrics import surface_distances
+from meshmark.params import Params
+from meshmark.payload import correlation, parse_hex, threshold, unscramble
+from meshmark.watermark import detect_from, embed, embed_arrays, extract, extract_arrays
+
+MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
+PAPER = ["bunny_12942v", "elephant_12471v", "spot_9511v"]
+PAYLOAD = parse_hex("9f3a5c7e12b4d608")
+needs_meshes = pytest.mark.skipif(not MESHES.is_dir(), reason="../shared/meshes not present")
+
+
+@pytest.fixture(scope="module")
+def marked():
+    """Each paper mesh marked with both methods (computed once: embedding is the slow part)."""
+    out = {}
+    for name in PAPER:
+        mesh = load_mesh(MESHES / f"{name}.ply")
+        for method in ("salient", "global"):
+            params = Params(method=method)
+            out[name, method] = (mesh, *embed(mesh, PAYLOAD, params=params), params)
+    return out
+
+
+@needs_meshes
+@pytest.mark.parametrize("name", PAPER)
+@pytest.mark.parametrize("method", ["salient", "global"])
+def test_round_trip_reads_every_bit_in_every_region(marked, name, method, tmp_path):
+    mesh, marked_mesh, report, params = marked[name, method]
+    assert report.all_bits_read_back
+    assert report.n_marked_regions == report.n_regions >= (5 if method == "salient" else 1)
+    # Written to disk and read back: only positions changed.
+    path = tmp_path / f"{name}.ply"
+    save_mesh(marked_mesh, path)
+    again = load_mesh(path)
+    assert again.vertices.shape == mesh.vertices.shape
+    np.testing.assert_array_equal(again.faces, mesh.faces)
+    assert not np.array_equal(again.vertices, mesh.vertices)
+    det = detect_from(extract(again, params=params), PAYLOAD, params)
+    assert det.n_regions == report.n_regions
+    assert all(r.correlation == pytest.approx(1.0) for r in det.regions)
+    assert det.detected and det.n_detected_regions == det.n_regions
+    assert det.consensus == "9f3a5c7e12b4d608"
+
+
+@needs_meshes
+@pytest.mark.parametrize("name", PAPER)
+@pytest.mark.parametrize("method", ["salient", "global"])
+def test_rotation_translation_scale_keep_every_bit(marked, name, method):
+    _, marked_mesh, report, params = marked[name, method]
+    V, F = attacks.similarity(marked_mesh.vertices, marked_mesh.faces, seed=7)
+    det = detect_from(extract_arrays(V, F, params=params), PAYLOAD, params)
+    assert det.n_regions == report.n_regions
+    assert min(r.correlation for r in det.regions) == pytest.approx(1.0)
+
+
+@needs_meshes
+@pytest.mark.parametrize("name", PAPER)
+def test_distortion_stays_below_the_papers(marked, name):
+    # The paper's Bunny: HD ≈ 0.3 % of the bounding-box diagonal. Ours must stay at or below it.
+    for method in ("salient", "global"):
+        mesh, marked_mesh, report, _ = marked[name, method]
+        d = surface_distances(mesh.vertices, mesh.faces, marked_mesh.vertices, mesh.faces,
+                              n_samples=50_000)
+        assert d.hausdorff_relative <= 0.003
+        assert report.max_displacement / report.bbox_diagonal <= 0.003
+
+
+@needs_meshes
+def test_wrong_keys_read_like_chance(marked):
+    """Extraction with a key is the key-less bin reading, un-permuted and un-masked; 1000 wrong keys
+    must all stay below the detection threshold."""
+    mesh, _, _, params = marked["bunny_12942v", "salient"]
+    keyed, _ = embed_arrays(mesh.vertices, mesh.faces, PAYLOAD, key="owner-secret", params=params)
+    right = detect_from(extract_arrays(keyed, mesh.faces, key="owner-secret", params=params),
+                        PAYLOAD, params)
+    assert right.detected and right.max_correlation == pytest.approx(1.0)
+    plain = extract_arrays(keyed, mesh.faces, params=params)  # bins in bin order
+    tau = threshold(int(PAYLOAD.sum()), 64 - int(PAYLOAD.sum()), len(plain.regions))
+    worst = 0.0
+    for i in range(1000):
+        key = f"guess-{i}"
+        for region in plain.regions:
+            bits = unscramble(region.bits, key)
+            worst = max(worst, abs(correlation(PAYLOAD, bits)))
+    assert worst < tau
+    # The keyed extraction path agrees with un-scrambling the plain one.
+    via_key = extract_arrays(keyed, mesh.faces, key="guess-0", params=params)
+    np.testing.assert_array_equal(via_key.regions[0].bits, unscramble(plain.regions[0].bits, "guess-0"))
+
+
+@needs_meshes
+@pytest.mark.parametrize("name", PAPER)
+def test_unmarked_meshes_are_not_detected(name):
+    mesh = load_mesh(MESHES / f"{name}.ply")
+    rng = np.random.default_rng(3)
+    for method in ("salient", "global"):
+        params = Params(method=method)
+        ext = extract(mesh, params=params)
+        for _ in range(200):
+            payload = rng.integers(0, 2, 64)
+            if payload.min() == payload.max():
+                continue
+            det = detect_from(ext, payload, params)
+            assert not det.detected
+            assert det.max_correlation < det.threshold
+
+
+def _bumpy_sphere(n_bumps=6, subdivisions=5, height=0.35, width=0.25):
+    s = trimesh.creation.icosphere(subdivisions=subdivisions)
+    V = np.asarray(s.vertices, dtype=np.float64)
+    dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    r = 1.0 + sum(height * np.exp(-np.sum((V - d) ** 2, axis=1) / (2 * width**2)) for d in dirs[:n_bumps])
+    return V * r[:, None], np.asarray(s.faces, dtype=np.int64)
+
+
+def test_bumpy_sphere_round_trip_with_a_key():
+    V, F = _bumpy_sphere()
+    params = Params()
+    V1, report = embed_arrays(V, F, PAYLOAD, key="k", params=params)
+    assert report.n_regions == 6 and report.all_bits_read_back
+    assert np.abs(V1 - V).max() < 0.01 * np.linalg.norm(V.max(0) - V.min(0))
+    det = detect_from(extract_arrays(V1, F, key="k", params=params), PAYLOAD, params)
+    assert det.n_detected_regions == 6
+    # Vertex permutation of the marked mesh does not matter (no vertex order is used).
+    V2, F2 = attacks.reorder(V1, F, seed=1)
+    det2 = detect_from(extract_arrays(V2, F2, key="k", params=params), PAYLOAD, params)
+    assert det2.n_detected_regions == 6
+
+
+def test_unmarked_region_bits_are_not_all_equal_to_the_payload():
+    V, F = _bumpy_sphere()
+    ext = extract_arrays(V, F)
+    det = detect_from(ext, PAYLOAD)
+    assert not det.detected
+    assert det.false_positive_probability > 1e-6
+
+
+def test_bad_input_is_a_clear_error():
+    V, F = _bumpy_sphere(subdivisions=2)
+    with pytest.raises(MeshmarkError, match="too small"):
+        embed_arrays(V, F, PAYLOAD)
+    with pytest.raises(MeshmarkError, match="64 bits"):
+        embed_arrays(V, F, PAYLOAD[:10])
+    with pytest.raises(MeshmarkError, match="all bits equal"):
+        embed_arrays(V, F, np.zeros(64, int))
+    with pytest.raises(MeshmarkError):
+        Params(strength=0.6)
+    with pytest.raises(MeshmarkError):
+        Params(method="nope")
