@@ -96,7 +96,9 @@ def test_wrong_keys_read_like_chance(marked):
     assert worst < tau
     # The keyed extraction path agrees with un-scrambling the plain one.
     via_key = extract_arrays(keyed, mesh.faces, key="guess-0", params=params)
-    np.testing.assert_array_equal(via_key.regions[0].bits, unscramble(plain.regions[0].bits, "guess-0"))
+    for a, b in zip(via_key.regions, plain.regions, strict=True):
+        read = ~a.erased
+        np.testing.assert_array_equal(a.bits[read], unscramble(b.bits, "guess-0")[read])
 
 
 @needs_meshes

@@ -332,6 +332,10 @@ def synchronise(
     lo, hi = float(rho_range[0]), float(rho_range[1])
     width = (hi - lo) / n_bits
     cap = 2.0 * (hi_t - level)
+    zero = np.zeros(1)
+    start = _sync_energy(rho, w, lo, hi, zero, zero, n_bits, min_count, cap, level,
+                         variant == "variance")[0, 0]
+    lo0, hi0 = lo, hi
     for step, span in ((0.05, search), (0.005, 0.05)):
         offsets = np.arange(-span, span + step / 2, step) * width
         energy = _sync_energy(rho, w, lo, hi, offsets, offsets, n_bits, min_count, cap, level,
@@ -340,7 +344,11 @@ def synchronise(
         penalty = 1e-9 * (offsets[:, None] ** 2 + offsets[None, :] ** 2) / width**2
         i, j = np.unravel_index(np.argmax(energy - penalty), energy.shape)
         lo, hi = lo + offsets[i], hi + offsets[j]
-    return lo, hi
+        best = energy[i, j]
+    # Move only for a clear gain (half a bin's worth of energy): on an intact mark the estimate is
+    # already on the plateau of maximal energy, and an argmax over a plateau would let rounding noise
+    # (a rotated copy, say) pick a different point of it.
+    return (lo, hi) if best >= start + 0.5 * (hi_t - level) else (lo0, hi0)
 
 
 @njit(cache=True)
@@ -392,7 +400,8 @@ def synchronise_centre(
     """Find, blindly, the centre a marked set of points was embedded around, near an estimate.
 
     Like :func:`synchronise` for the range: the centre is searched on a 7×7×7 grid within ±``search``
-    bin widths per axis, then on a finer one around the best, for the largest mark energy. A centre
+    bin widths along each principal axis of the points, then on a finer one around the best, for the
+    largest mark energy. A centre
     off by a fraction of a bin width biases the norms of a curved patch (whose points all lie to one
     side of its centroid) by that much, which is enough to flip bins pushed to ½ ± α.
     """
@@ -407,11 +416,20 @@ def synchronise_centre(
     cap = 2.0 * (hi_t - level)
     axis = np.linspace(-1.0, 1.0, 7)
     grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
-    best = centre
+    # The grid's axes are the points' principal axes, so that a rotated copy is searched on the
+    # rotated grid: the cube is symmetric under the sign flips and swaps PCA leaves open.
+    Pc = P - (P * w[:, None]).sum(0) / w.sum()
+    _, frame = np.linalg.eigh((Pc * w[:, None]).T @ Pc)
+    grid = grid @ frame.T
+    start = _centre_energy(P, w, centre[None, :], lo, hi, n_bits, min_count, cap, level,
+                           variant == "variance")[0]
+    best, best_energy = centre, start
     for span in (search, search / 3.0):
         cands = best + grid * span * width
         energy = _centre_energy(P, w, cands, lo, hi, n_bits, min_count, cap, level,
                                 variant == "variance")
         penalty = 1e-9 * ((cands - centre) ** 2).sum(1) / width**2
-        best = cands[int(np.argmax(energy - penalty))]
-    return best
+        i = int(np.argmax(energy - penalty))
+        best, best_energy = cands[i], energy[i]
+    # As in `synchronise`: move only for a clear gain.
+    return best if best_energy >= start + 0.5 * (hi_t - level) else centre

@@ -46,8 +46,11 @@ elephant_12471v    100    100     100       100     100 (84)     100 in all six 
 spot_9511v         100    100     100       100     100 (100)    100 in all six          100 % (36/36)
 =================  =====  ======  ========  ======  ===========  =====================  ==============
 
-(in brackets: the previous defaults, ``t = 0.1``, Neumann, margin 0.05, argmax).  The one miss is a
-bunny point (v4188 region, back) that the y- cut moves by 2.8 % of the diagonal.
+(in brackets: the previous defaults, ``t = 0.1``, Neumann, margin 0.05, argmax).  The one miss is
+bunny vertex 4188, which the y- cut moves by 2.8 % of the diagonal.  Exact re-detection misses are
+two elephant points (517, 4156) landing one edge away on 2-3 of the six ripples.  Cost (same run,
+2 shared cores): ``salient_points`` 0.76 / 0.68 / 0.45 s on bunny / elephant / spot, 0.68 / 0.68 /
+0.51 s on their 30 % crops (two eigen-solves).
 
 Why these defaults (``python benchmarks/bench_saliency.py --sweep``, eigenpairs cached, every
 variant on all three meshes): the Neumann/Dirichlet average raised the mean over the 18 cuts from
@@ -62,8 +65,9 @@ the cut mean (95, 97 %).  Exact same vertex over six ripples (36 points per mesh
 86 %, centroid snap 100 / 83 / 100 % (bunny / elephant / spot); a 1-ring plateau rule (choose, among
 1-ring vertices within a relative tolerance 1e-4..1e-2 of the maximum, the one nearest the ring's
 ADF centroid) gave 69-75 / 97 / 89-92 %; a weighted quadratic fit 53-81 / 94 / 81-92 %.
-8 points or a larger separation (0.2) lost cut repeatability.  k = 60 is ample at ``t = 0.14``
-(``exp(-0.14 lambda_60 / lambda_2) < 1e-4`` on these meshes).
+8 points or a larger separation (0.2) lost cut repeatability.  k = 40, 60 and 100 gave identical
+figures at ``t = 0.14`` (``exp(-0.14 lambda_40 / lambda_2) ~ 1e-3`` on these meshes; k = 30 lost an
+elephant point on one cut), and k = 40 keeps a cropped 13k mesh (two solves) under ~0.8 s.
 
 Every quantity is intrinsic or a ratio of lengths (``t / lambda_2``, distances over ``sqrt(area)``,
 persistence over the ADF range), so the points are invariant to rigid motion and uniform scaling by
@@ -88,7 +92,7 @@ from meshmark.errors import MeshmarkError
 from meshmark.spectral import _check_mesh, eigenpairs
 
 DEFAULT_T = 0.14
-DEFAULT_K = 60
+DEFAULT_K = 40
 DEFAULT_N_POINTS = 6
 DEFAULT_MIN_PERSISTENCE = 0.02
 DEFAULT_MIN_SEPARATION = 0.15
@@ -367,8 +371,9 @@ def salient_points(V, F, *, n_points: int = DEFAULT_N_POINTS, t: float | None = 
     t : float, optional
         Diffusion time in units of ``1 / lambda_2`` (Neumann ``lambda_2``); default ``DEFAULT_T``
         (0.14).  Larger = fewer, broader features.
-    k : int, default 60
-        Number of eigenpairs (truncation of eq. 5; ``exp(-t lambda_k / lambda_2)`` is negligible).
+    k : int, default 40
+        Number of eigenpairs (truncation of eq. 5; ``exp(-t lambda_k / lambda_2)`` is negligible at
+        the default t; use more for a smaller t).  The Dirichlet solve uses the same k.
     min_persistence : float, default 0.02
         Minimum persistence of a maximum, as a fraction of the ADF range.
     min_separation : float, default 0.15
