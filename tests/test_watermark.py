@@ -115,7 +115,7 @@ def test_unmarked_meshes_are_not_detected(name):
                 continue
             det = detect_from(ext, payload, params)
             assert not det.detected
-            assert det.max_correlation < det.threshold
+            assert det.false_positive_probability > params.false_positive_rate
 
 
 def _bumpy_sphere(n_bumps=6, subdivisions=5, height=0.35, width=0.25):

@@ -66,7 +66,7 @@ class Params:
     analysis_smoothing: float = 0.01
     boundary_taper: float = 0.5
     anchor_radius: float = 0.02
-    range_quantiles: tuple[float, float] = (0.0, 0.98)
+    range_quantiles: tuple[float, float] = (0.02, 0.9)
     sync_search: float = 0.5
     sync_centre: float = 0.3
     embed_passes: int = 10

@@ -10,7 +10,8 @@
   were read (erasures left out). Under the null hypothesis (an unmarked mesh, or a wrong key) the extracted
   bits are independent fair coins; the tail probability of the correlation is computed *exactly* by
   enumerating the number of ones read among the payload's ones and among its zeros (two independent
-  binomials). A region counts as detected when, Šidák-corrected for the number of regions read, the chance
+  binomials). Without a key an unmarked mesh need not read fair coins, so the watermark module also
+  takes the tail with the roles swapped (payload fair, reads given) and uses the larger. A region counts as detected when, Šidák-corrected for the number of regions read, the chance
   that any region of an unmarked mesh scores as high is at most ``false_positive_rate`` (default 1e-6).
 """
 

@@ -538,6 +538,7 @@ class Extraction:
     n_bits: int
     regions: tuple[RegionBits, ...]
     consensus: np.ndarray     # (N,) int8, soft majority vote over regions
+    consensus_erased: np.ndarray  # (N,) bool: no region could read this bit (reported as 0)
 
     @property
     def consensus_hex(self) -> str:
@@ -546,6 +547,7 @@ class Extraction:
     def to_dict(self) -> dict:
         return {
             "method": self.method, "n_bits": self.n_bits, "consensus": self.consensus_hex,
+            "consensus_erasures": int(self.consensus_erased.sum()),
             "n_regions": len(self.regions),
             "regions": [
                 {"id": r.id, "seed_vertex": r.seed_vertex, "n_vertices": r.n_vertices,
@@ -566,17 +568,19 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     _, perm = key_schedule(key, params.n_bits)
     out = []
     votes = np.zeros(params.n_bits)
+    seen = np.zeros(params.n_bits, dtype=bool)
     for reg, r in zip(regions, readings, strict=True):
         bits = unscramble(r.bits, key)
         erased = r.erased[perm]
         margin = unscramble(r.margin, key, signed=True)
         bits = np.where(erased, 0, bits).astype(np.int8)
-        votes += np.clip(margin, -1.0, 1.0)
+        votes += np.where(erased, 0.0, np.clip(margin, -1.0, 1.0))
+        seen |= ~erased
         out.append(RegionBits(id=reg.id, seed_vertex=reg.seed_vertex,
                               n_vertices=int(reg.vertices.size), bits=bits, erased=erased,
                               margin=margin))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
-                      consensus=(votes > 0).astype(np.int8))
+                      consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
 
 
 @dataclass(frozen=True)
@@ -624,7 +628,13 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
         n1 = int(bits[keep].sum())
         n0 = int(keep.sum()) - n1
         corr = correlation(bits[keep], r.bits[keep]) if keep.any() else 0.0
-        p = null_tail_probability(corr, n1, n0) if keep.any() else 1.0
+        # Exact tail under either randomness: read bits fair coins (the payload given), or payload
+        # bits fair coins (the read bits given). The second matters without a key: an unmarked
+        # region can read very unbalanced bits (say 60 ones), against which a random payload
+        # correlates far more often than fair reads would. The larger p-value is used.
+        m1 = int(r.bits[keep].sum())
+        p = max(null_tail_probability(corr, n1, n0),
+                null_tail_probability(corr, m1, int(keep.sum()) - m1)) if keep.any() else 1.0
         best_p = min(best_p, p)
         out.append(RegionDetection(
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),

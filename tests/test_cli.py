@@ -1,0 +1,152 @@
+"""The embed / extract / detect / bench command line: exit codes, JSON contract, files never half-written."""
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from meshmark.cli import main
+from meshmark.mesh import load_mesh
+
+MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
+SMALL = MESHES / "bunny_npm.ply"
+PAYLOAD = "9f3a5c7e12b4d608"
+pytestmark = pytest.mark.skipif(not SMALL.is_file(), reason="../shared/meshes not present")
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def marked(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "marked.ply"
+    report = out.with_suffix(".json")
+    before = _sha(SMALL)
+    code = main(["embed", str(SMALL), str(out), "--payload", PAYLOAD, "--key", "k",
+                 "--report", str(report), "--quiet"])
+    assert code == 0
+    assert _sha(SMALL) == before  # the input is never touched
+    return out, json.loads(report.read_text())
+
+
+def test_embed_writes_only_new_positions(marked):
+    out, report = marked
+    a, b = load_mesh(SMALL), load_mesh(out)
+    np.testing.assert_array_equal(a.faces, b.faces)
+    assert a.vertices.shape == b.vertices.shape and not np.array_equal(a.vertices, b.vertices)
+    assert report["all_bits_read_back"] and report["payload"] == PAYLOAD
+    assert report["max_displacement_relative"] < 0.003
+
+
+def test_extract_and_detect_json(marked, capsys):
+    out, _ = marked
+    assert main(["extract", str(out), "--key", "k", "--json", "--quiet"]) == 0
+    ext = json.loads(capsys.readouterr().out)
+    # One region on this small mesh: bits whose bin is too sparse are erasures (read as 0).
+    want = int(PAYLOAD, 16)
+    got = int(ext["consensus"], 16)
+    assert ext["consensus_erasures"] <= 12
+    assert bin(want ^ got).count("1") <= ext["consensus_erasures"]
+    assert main(["detect", str(out), "--payload", PAYLOAD, "--key", "k", "--json", "--quiet"]) == 0
+    det = json.loads(capsys.readouterr().out)
+    for field in ("detected", "max_correlation", "n_detected_regions", "n_regions", "threshold",
+                  "false_positive_probability", "consensus", "regions"):
+        assert field in det
+    assert det["detected"] is True and det["max_correlation"] == pytest.approx(1.0)
+    assert det["false_positive_probability"] < 1e-6
+    region = det["regions"][0]
+    assert {"id", "seed_vertex", "n_vertices", "bits", "erasures", "correlation"} <= set(region)
+
+
+def test_detect_says_no_for_another_payload_or_key(marked, capsys):
+    out, _ = marked
+    assert main(["detect", str(out), "--payload", "0123456789abcdef", "--key", "k", "--quiet"]) == 1
+    assert main(["detect", str(out), "--payload", PAYLOAD, "--key", "other", "--quiet"]) == 1
+    assert "not detected" in capsys.readouterr().out
+
+
+def test_message_payload_round_trip(tmp_path, capsys):
+    out = tmp_path / "m.ply"
+    assert main(["embed", str(SMALL), str(out), "--message", "(c) ACME", "--method", "global",
+                 "--quiet"]) == 0
+    assert main(["detect", str(out), "--message", "(c) ACME", "--method", "global", "--quiet"]) == 0
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--payload", "123"], "hex digits"),
+        (["--payload", "zz3a5c7e12b4d608"], "not hexadecimal"),
+        (["--message", "far too long a message"], "at most 8"),
+        (["--payload", PAYLOAD, "--strength", "0.9"], "strength"),
+    ],
+)
+def test_bad_embed_arguments_exit_2_and_write_nothing(tmp_path, capsys, args, needle):
+    out = tmp_path / "out.ply"
+    assert main(["embed", str(SMALL), str(out), *args, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_refuses_to_overwrite_the_input(tmp_path, capsys):
+    src = tmp_path / "in.ply"
+    src.write_bytes(SMALL.read_bytes())
+    before = _sha(src)
+    assert main(["embed", str(src), str(src), "--payload", PAYLOAD, "--quiet"]) == 2
+    assert "input" in capsys.readouterr().err
+    assert _sha(src) == before and sorted(p.name for p in tmp_path.iterdir()) == ["in.ply"]
+
+
+def test_unwritable_output_directory(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for out in (tmp_path / "missing" / "o.ply", blocker / "o.ply"):
+        assert main(["embed", str(SMALL), str(out), "--payload", PAYLOAD, "--quiet"]) == 2
+        assert "directory" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_mesh_too_small_for_the_payload(tmp_path, capsys):
+    import trimesh
+
+    from meshmark.mesh import mesh_from_arrays, save_mesh
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    src = tmp_path / "tiny.ply"
+    save_mesh(mesh_from_arrays(s.vertices, s.faces), src)
+    out = tmp_path / "o.ply"
+    assert main(["embed", str(src), str(out), "--payload", PAYLOAD, "--quiet"]) == 2
+    assert "too small" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_subprocess_error_is_one_line_without_traceback(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "meshmark.cli", "detect", str(tmp_path / "nope.ply"), "--payload",
+         PAYLOAD], capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def test_bench_writes_tables_and_plots(tmp_path):
+    from meshmark.bench import run_bench
+
+    results = run_bench([SMALL], tmp_path, quick=True, plots=True)
+    md = (tmp_path / "RESULTS.md").read_text()
+    assert "Table I" in md and "Table II" in md and "Table III" in md
+    saved = json.loads((tmp_path / "results.json").read_text())
+    run = saved["meshes"][0]
+    assert set(run["methods"]) == {"salient", "global"}
+    for entry in run["methods"].values():
+        assert entry["table"]["none"]["max_correlation"] == pytest.approx(1.0)
+        assert entry["table"]["none"]["detected"]
+        assert len(entry["grid"]) >= 10
+    assert (tmp_path / "robustness.png").stat().st_size > 1000
+    assert results["plots"]
