@@ -47,9 +47,10 @@ def test_round_trip_reads_every_bit_in_every_region(marked, name, method, tmp_pa
     np.testing.assert_array_equal(again.faces, mesh.faces)
     assert not np.array_equal(again.vertices, mesh.vertices)
     det = detect_from(extract(again, params=params), PAYLOAD, params)
-    assert det.n_regions == report.n_regions
-    assert all(r.correlation == pytest.approx(1.0) for r in det.regions)
-    assert det.detected and det.n_detected_regions == det.n_regions
+    primary = [r for r in det.regions if r.partition == 0]
+    assert len(primary) == report.n_regions
+    assert all(r.correlation == pytest.approx(1.0) and r.detected for r in primary)
+    assert det.detected and det.n_detected_regions == report.n_regions
     assert det.consensus == "9f3a5c7e12b4d608"
 
 
@@ -60,8 +61,9 @@ def test_rotation_translation_scale_keep_every_bit(marked, name, method):
     _, marked_mesh, report, params = marked[name, method]
     V, F = attacks.similarity(marked_mesh.vertices, marked_mesh.faces, seed=7)
     det = detect_from(extract_arrays(V, F, params=params), PAYLOAD, params)
-    assert det.n_regions == report.n_regions
-    assert min(r.correlation for r in det.regions) == pytest.approx(1.0)
+    primary = [r for r in det.regions if r.partition == 0]
+    assert len(primary) == report.n_regions
+    assert min(r.correlation for r in primary) == pytest.approx(1.0)
 
 
 @needs_meshes
@@ -134,6 +136,7 @@ def test_bumpy_sphere_round_trip_with_a_key():
     assert np.abs(V1 - V).max() < 0.01 * np.linalg.norm(V.max(0) - V.min(0))
     det = detect_from(extract_arrays(V1, F, key="k", params=params), PAYLOAD, params)
     assert det.n_detected_regions == 6
+    assert all(r.detected for r in det.regions if r.partition == 0)
     # Vertex permutation of the marked mesh does not matter (no vertex order is used).
     V2, F2 = attacks.reorder(V1, F, seed=1)
     det2 = detect_from(extract_arrays(V2, F2, key="k", params=params), PAYLOAD, params)

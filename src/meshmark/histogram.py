@@ -23,8 +23,7 @@ Choices the paper leaves open, and why:
 * **Optional weights.** Means may be weighted (the watermark uses per-vertex area) so that a bin's
   statistic describes the surface rather than its sampling, which is what survives re-meshing.
 * **Sparse bins are erasures.** A bin whose effective count (Kish, (Σw)²/Σw²) is below ``min_count``
-  carries no reliable bit: it is
-  not modified at embedding and is reported as an erasure at extraction, never guessed.
+  carries no reliable bit: it is reported as an erasure at extraction, never guessed.
 * Bins are half-open ``[lo, hi)`` with ``rho_max`` itself in the last bin; ρ̃ = 0 and ρ̃ = 1 are fixed
   points of the power map, so the range of a set is never changed by embedding.
 """

@@ -46,6 +46,8 @@ class Params:
         Must stay below 1: shifting both ends by a whole bin gives the same bins renumbered.
     sync_centre : likewise for the region centre, within ± this many bin widths per axis
         (:func:`meshmark.histogram.synchronise_centre`); 0 disables.
+    alternative_counts : extraction also reads the regions of the top n salient points for each of
+        these n (see :func:`meshmark.watermark.extract_arrays`); () reads the default count only.
     embed_passes : at most this many re-embeddings from the original, each using the regions, centres
         and ranges that extraction finds on the previous marked mesh, until every region reads back
         every bit.
@@ -69,6 +71,7 @@ class Params:
     range_quantiles: tuple[float, float] = (0.02, 0.9)
     sync_search: float = 0.5
     sync_centre: float = 0.3
+    alternative_counts: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)
     embed_passes: int = 10
     max_boost: float = 3.0
     false_positive_rate: float = 1e-6
@@ -101,4 +104,5 @@ class Params:
         out = {f.name: getattr(self, f.name) for f in fields(self)}
         out["saliency"] = dict(self.saliency)
         out["range_quantiles"] = list(self.range_quantiles)
+        out["alternative_counts"] = list(self.alternative_counts)
         return out

@@ -225,6 +225,72 @@ def _centre_and_range(V, idx, w, seed, params: Params):
     return centre, _norm_range(V[idx], w, centre, params)
 
 
+def _n_regions(n_vertices: int, params: Params) -> int:
+    if params.n_regions is not None:
+        return params.n_regions
+    # Small meshes get fewer, larger regions: each should hold ~3× the vertices a full payload
+    # needs, or its bins are too sparse to carry bits.
+    return int(np.clip(n_vertices // (3 * _capacity(params)), 1, DEFAULT_N_POINTS))
+
+
+def _partition(V, F, S, points, base, params: Params) -> tuple[Region, ...]:
+    """Regions of the geodesic Voronoi diagram of ``points`` (found on S), measured on V."""
+    regions = voronoi_regions(S, F, points.indices)
+    area = float(lumped_mass(S, F).diagonal().sum())
+    taper = _boundary_taper(S, regions, _anchors(S, points, area, params), params)
+    return _measure(V, list(regions.vertices), [int(x) for x in regions.seeds], base, taper, params)
+
+
+def _measure(V, groups, seeds, base, taper, params: Params) -> tuple[Region, ...]:
+    out = []
+    for i, (idx, seed) in enumerate(zip(groups, seeds, strict=True)):
+        idx = np.asarray(idx, dtype=np.int64)
+        w = base[idx] * taper[idx]
+        if idx.size < 2 or not w.sum() > 0:
+            continue
+        centre, rng = _centre_and_range(V, idx, w, seed, params)
+        if rng[1] <= rng[0]:
+            continue
+        out.append(Region(id=i, seed_vertex=seed, vertices=idx, weights=w, centre=centre,
+                          rho_range=rng))
+    return tuple(out)
+
+
+def _prefix(points, n: int):
+    return replace(points, indices=points.indices[:n], adf=points.adf[:n],
+                   positions=points.positions[:n], persistence=points.persistence[:n])
+
+
+def analyse_partitions(V, F, params: Params = Params(), *, counts=None,
+                       progress: Progress = None) -> list[tuple[Region, ...]]:
+    """The regions of a mesh for several numbers of salient points (one eigen-solve).
+
+    The first partition uses the default count (:func:`analyse`); the others the top ``n`` points
+    for each ``n`` in ``counts``. Salient points are selected greedily by persistence, so the top
+    ``n`` of a larger selection are the selection of ``n``.
+    """
+    V, F = _check_arrays(V, F)
+    base = _base_weights(V, F, params)
+    referenced = np.unique(F)
+    if params.method == "global":
+        return [_measure(V, [referenced], [-1], base, np.ones(len(V)), params)]
+    S = analysis_positions(V, F, params)
+    n0 = _n_regions(referenced.size, params)
+    counts = [n for n in (counts or []) if n != n0]
+    if progress:
+        progress("salient points")
+    kwargs = dict(params.saliency)
+    kwargs["n_points"] = max([n0, *counts])
+    points = salient_points(S, F, **kwargs)
+    if progress:
+        progress("geodesic regions")
+    parts = [_partition(V, F, S, _prefix(points, n0), base, params)]
+    for n in counts:
+        if n <= len(points.indices):
+            parts.append(_partition(V, F, S, _prefix(points, n), base, params))
+    return parts
+
+
 def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tuple[Region, ...]:
     """The regions, weights, centres and norm ranges of a mesh — what embedding and extraction share.
 
@@ -238,42 +304,7 @@ def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tu
     -------
     tuple of Region — in seed order (the detector's order), ids 0, 1, …
     """
-    V, F = _check_arrays(V, F)
-    base = _base_weights(V, F, params)
-    referenced = np.unique(F)
-    S = analysis_positions(V, F, params) if params.method == "salient" else V
-    if params.method == "global":
-        groups, seeds, taper = [referenced], [-1], np.ones(len(V))
-    else:
-        if progress:
-            progress("salient points")
-        kwargs = dict(params.saliency)
-        if params.n_regions is not None:
-            kwargs["n_points"] = params.n_regions
-        else:
-            # Small meshes get fewer, larger regions: each should hold ~3× the vertices a full
-            # payload needs, or its bins are too sparse to carry bits.
-            kwargs["n_points"] = int(np.clip(referenced.size // (3 * _capacity(params)), 1,
-                                             DEFAULT_N_POINTS))
-        points = salient_points(S, F, **kwargs)
-        if progress:
-            progress("geodesic regions")
-        regions = voronoi_regions(S, F, points.indices)
-        groups, seeds = list(regions.vertices), [int(s) for s in regions.seeds]
-        area = float(lumped_mass(S, F).diagonal().sum())
-        taper = _boundary_taper(S, regions, _anchors(S, points, area, params), params)
-    out = []
-    for i, (idx, seed) in enumerate(zip(groups, seeds, strict=True)):
-        idx = np.asarray(idx, dtype=np.int64)
-        w = base[idx] * taper[idx]
-        if idx.size < 2 or not w.sum() > 0:
-            continue
-        centre, rng = _centre_and_range(V, idx, w, seed, params)
-        if rng[1] <= rng[0]:
-            continue
-        out.append(Region(id=i, seed_vertex=seed, vertices=idx, weights=w, centre=centre,
-                          rho_range=rng))
-    return tuple(out)
+    return analyse_partitions(V, F, params, progress=progress)[0]
 
 
 def _capacity(params: Params) -> int:
@@ -526,6 +557,7 @@ class RegionBits:
     bits: np.ndarray          # (N,) int8
     erased: np.ndarray        # (N,) bool
     margin: np.ndarray        # (N,) float, signed: >0 reads 1, ±1 at the embedding target
+    partition: int = 0        # 0: the default salient points; k > 0: an alternative count
 
     @property
     def erasures(self) -> int:
@@ -551,34 +583,51 @@ class Extraction:
             "n_regions": len(self.regions),
             "regions": [
                 {"id": r.id, "seed_vertex": r.seed_vertex, "n_vertices": r.n_vertices,
-                 "bits": to_hex(r.bits), "erasures": r.erasures}
+                 "bits": to_hex(r.bits), "erasures": r.erasures, "partition": r.partition}
                 for r in self.regions
             ],
         }
 
 
+def _same_region(a: Region, b: Region) -> bool:
+    return a.seed_vertex == b.seed_vertex and np.array_equal(a.vertices, b.vertices)
+
+
 def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
                    progress: Progress = None) -> Extraction:
-    """Blind extraction (eq. 13) from every region of a suspect mesh."""
+    """Blind extraction (eq. 13) from every region of a suspect mesh.
+
+    Besides the regions of the default number of salient points (``partition == 0``), the regions of
+    the top n points for every n in ``params.alternative_counts`` are read too, when they differ: a
+    crop removes some salient points and can promote others, which changes the Voronoi cells of the
+    survivors; one of the alternative partitions often restores them. Detection corrects for every
+    region read. The consensus is voted by the default partition only.
+    """
     V, F = _check_arrays(V, F)
-    regions = analyse(V, F, params, progress=progress)
+    parts = analyse_partitions(V, F, params, counts=list(params.alternative_counts),
+                               progress=progress)
     if progress:
         progress("reading bins")
-    readings, regions = _read_all(V, F, regions, params)
     _, perm = key_schedule(key, params.n_bits)
-    out = []
+    out: list[RegionBits] = []
+    kept: list[Region] = []
     votes = np.zeros(params.n_bits)
     seen = np.zeros(params.n_bits, dtype=bool)
-    for reg, r in zip(regions, readings, strict=True):
-        bits = unscramble(r.bits, key)
-        erased = r.erased[perm]
-        margin = unscramble(r.margin, key, signed=True)
-        bits = np.where(erased, 0, bits).astype(np.int8)
-        votes += np.where(erased, 0.0, np.clip(margin, -1.0, 1.0))
-        seen |= ~erased
-        out.append(RegionBits(id=reg.id, seed_vertex=reg.seed_vertex,
-                              n_vertices=int(reg.vertices.size), bits=bits, erased=erased,
-                              margin=margin))
+    for part, regions in enumerate(parts):
+        regions = [r for r in regions if not any(_same_region(r, k) for k in kept)]
+        kept += regions
+        readings, regions = _read_all(V, F, regions, params)
+        for reg, r in zip(regions, readings, strict=True):
+            bits = unscramble(r.bits, key)
+            erased = r.erased[perm]
+            margin = unscramble(r.margin, key, signed=True)
+            bits = np.where(erased, 0, bits).astype(np.int8)
+            if part == 0:
+                votes += np.where(erased, 0.0, np.clip(margin, -1.0, 1.0))
+                seen |= ~erased
+            out.append(RegionBits(id=len(out), seed_vertex=reg.seed_vertex,
+                                  n_vertices=int(reg.vertices.size), bits=bits, erased=erased,
+                                  margin=margin, partition=part))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
                       consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
 
@@ -593,6 +642,7 @@ class RegionDetection:
     correlation: float
     p_value: float            # P(an unmarked region scores at least this), this region alone
     detected: bool
+    partition: int = 0
 
 
 @dataclass(frozen=True)
@@ -639,17 +689,24 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
         out.append(RegionDetection(
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
             erasures=r.erasures, correlation=corr, p_value=p,
-            detected=familywise(p, n_regions) <= params.false_positive_rate,
+            detected=familywise(p, n_regions) <= params.false_positive_rate, partition=r.partition,
         ))
     n1 = int(bits.sum())
     tau = threshold(n1, params.n_bits - n1, n_regions, params.false_positive_rate)
     max_corr = max((r.correlation for r in out), default=0.0)
     fpp = familywise(best_p, n_regions)
-    n_det = sum(r.detected for r in out)
+    # Regions of different partitions can share a seed (the same place on the mesh): count places.
+    n_det = len({r.seed_vertex for r in out if r.detected})
+    consensus = extraction.consensus.copy()
+    hits = [r for r, d in zip(extraction.regions, out, strict=True) if d.detected]
+    if hits:  # vote among the regions that carry the mark, where there are such
+        votes = sum(np.where(r.erased, 0.0, np.clip(r.margin, -1.0, 1.0)) for r in hits)
+        read = np.any([~r.erased for r in hits], axis=0)
+        consensus = np.where(read, votes > 0, consensus).astype(np.int8)
     return Detection(
         detected=n_det > 0, max_correlation=float(max_corr), n_detected_regions=n_det,
         n_regions=len(out), threshold=tau, false_positive_probability=fpp,
-        consensus=extraction.consensus_hex, regions=tuple(out),
+        consensus=to_hex(consensus), regions=tuple(out),
     )
 
 
