@@ -12,7 +12,8 @@
   enumerating the number of ones read among the payload's ones and among its zeros (two independent
   binomials). Without a key an unmarked mesh need not read fair coins, so the watermark module also
   takes the tail with the roles swapped (payload fair, reads given) and uses the larger. A region counts
-  as detected when, Šidák-corrected for the number of regions read, the chance that any region of an unmarked mesh scores as high is at most ``false_positive_rate`` (default 1e-6).
+  as detected when, Šidák-corrected for the number of regions read, the chance that any region of an
+  unmarked mesh scores as high is at most ``false_positive_rate`` (default 1e-6).
 """
 
 from __future__ import annotations
