@@ -51,6 +51,8 @@ class Params:
     embed_passes : at most this many re-embeddings from the original, each using the regions, centres
         and ranges that extraction finds on the previous marked mesh, until every region reads back
         every bit.
+    follow_passes : for this many passes the next one uses the geometry found on the marked mesh;
+        after that the geometry is held and only failing bins are pushed harder.
     max_boost : bins that read back wrong (or weakly) are pushed harder in the next pass, up to this
         multiple of ``strength`` (and always below the variant's limit).
     false_positive_rate : detection threshold: chance that an unmarked mesh is detected.
@@ -64,7 +66,7 @@ class Params:
     n_regions: int | None = None
     saliency: tuple = field(default_factory=tuple)
     centre: str = "centroid"
-    weighting: str = "count"
+    weighting: str = "area"
     analysis_smoothing: float = 0.01
     boundary_taper: float = 0.5
     anchor_radius: float = 0.02
@@ -73,6 +75,7 @@ class Params:
     sync_centre: float = 0.3
     alternative_counts: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)
     embed_passes: int = 10
+    follow_passes: int = 3
     max_boost: float = 3.0
     false_positive_rate: float = 1e-6
 

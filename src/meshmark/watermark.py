@@ -77,8 +77,9 @@ class Region:
 
     @property
     def capacity(self) -> float:
-        """Effective number of vertices (sum of weights when weights are counts)."""
-        return float(self.weights.sum())
+        """Effective number of vertices, Kish's (Σw)²/Σw² (the count for equal weights)."""
+        w = self.weights
+        return float(w.sum() ** 2 / (w * w).sum()) if w.size and (w * w).sum() > 0 else 0.0
 
 
 def _check_arrays(V, F):
@@ -91,10 +92,15 @@ def _check_arrays(V, F):
     return V, F
 
 
-def _base_weights(V, F, params: Params) -> np.ndarray:
+def _base_weights(S, F, params: Params) -> np.ndarray:
+    """Per-vertex weight of the bin statistics: 1 (Cho's count) or the vertex's lumped area (eq. 2)
+    on the analysis positions S, divided by the mean area (scale-free). Area makes a bin's mean a
+    statistic of the surface rather than of its sampling, which is what survives re-meshing; taken
+    on S, it does not see the embedding's own ripples."""
     if params.weighting == "count":
-        return np.ones(len(V))
-    return np.asarray(lumped_mass(V, F).diagonal(), dtype=np.float64)
+        return np.ones(len(S))
+    a = np.asarray(lumped_mass(S, F).diagonal(), dtype=np.float64)
+    return a / a[a > 0].mean()
 
 
 def analysis_positions(V, F, params: Params = Params()) -> np.ndarray:
@@ -270,11 +276,12 @@ def analyse_partitions(V, F, params: Params = Params(), *, counts=None,
     ``n`` of a larger selection are the selection of ``n``.
     """
     V, F = _check_arrays(V, F)
-    base = _base_weights(V, F, params)
     referenced = np.unique(F)
     if params.method == "global":
+        base = _base_weights(V, F, params)
         return [_measure(V, [referenced], [-1], base, np.ones(len(V)), params)]
     S = analysis_positions(V, F, params)
+    base = _base_weights(S, F, params)
     n0 = _n_regions(referenced.size, params)
     counts = [n for n in (counts or []) if n != n0]
     if progress:
@@ -515,7 +522,10 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
             best = (errors, passes, marked, found, readings)
         if errors == 0 and len(found) == len(regions):
             break
-        regions = found
+        # Follow the geometry the extractor finds for a few passes, then hold it and only push the
+        # failing bins harder: chasing the geometry forever can cycle (seed hops, sync decisions).
+        if passes <= params.follow_passes:
+            regions = found
     # Keep the best pass (a seed that hops between two near-equal ADF maxima can make the last one
     # worse than an earlier one); report what extraction sees on it.
     _, passes, marked, found, readings = best
