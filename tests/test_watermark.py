@@ -120,12 +120,20 @@ def test_unmarked_meshes_are_not_detected(name):
             assert det.false_positive_probability > params.false_positive_rate
 
 
-def _bumpy_sphere(n_bumps=6, subdivisions=5, height=0.35, width=0.25):
+def _bumpy_sphere(n_bumps=6, subdivisions=5, seed=0):
+    """A sphere with Gaussian bumps of unequal heights and widths and a little vertex jitter: an
+    exactly symmetric mesh has rings of equal norms that sit on bin edges, which no real scan has."""
+    rng = np.random.default_rng(seed)
     s = trimesh.creation.icosphere(subdivisions=subdivisions)
     V = np.asarray(s.vertices, dtype=np.float64)
     dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-    r = 1.0 + sum(height * np.exp(-np.sum((V - d) ** 2, axis=1) / (2 * width**2)) for d in dirs[:n_bumps])
-    return V * r[:, None], np.asarray(s.faces, dtype=np.int64)
+    dirs = dirs + rng.normal(0, 0.1, dirs.shape)
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    heights, widths = rng.uniform(0.25, 0.45, n_bumps), rng.uniform(0.2, 0.3, n_bumps)
+    r = 1.0 + sum(h * np.exp(-np.sum((V - d) ** 2, axis=1) / (2 * w**2))
+                  for d, h, w in zip(dirs[:n_bumps], heights, widths, strict=True))
+    V = V * r[:, None] + rng.normal(0, 1e-3, V.shape)
+    return V, np.asarray(s.faces, dtype=np.int64)
 
 
 def test_bumpy_sphere_round_trip_with_a_key():

@@ -22,27 +22,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from meshmark.errors import MeshmarkError
+from meshmark.mesh import check_arrays
 
 # --- input checks and small helpers ---------------------------------------------------------------
-
-
-def _check_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
-    """Return (V float64 (n,3), F int64 (m,3)) or raise MeshmarkError naming the problem."""
-    V = np.asarray(V)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
-        raise MeshmarkError(f"vertices must be a non-empty (n, 3) array, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0:
-        raise MeshmarkError(f"faces must be a non-empty (m, 3) array, got shape {F.shape}")
-    if not np.issubdtype(F.dtype, np.integer):
-        raise MeshmarkError(f"faces must be integer indices, got dtype {F.dtype}")
-    V = V.astype(np.float64, copy=False)
-    if not np.all(np.isfinite(V)):
-        raise MeshmarkError("vertices contain NaN or infinite coordinates")
-    F = F.astype(np.int64, copy=False)
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise MeshmarkError(f"face index out of range [0, {V.shape[0]})")
-    return V, F
 
 
 def _check_fraction(x, name: str, *, allow_zero: bool = True) -> float:
@@ -128,7 +110,7 @@ def similarity(V, F, *, rotation=None, translation=None, scale=None, seed=0):
     -------
     V', F' : new arrays; F' is a copy of F (the connectivity is unchanged).
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     rng = np.random.default_rng(seed)
     if rotation is None:
         # QR of a Gaussian matrix with the sign fix gives a Haar-uniform orthogonal matrix.
@@ -171,7 +153,7 @@ def noise(V, F, amplitude_percent, *, distribution="uniform", seed=0):
 
     Returns new (V', F'); F' is a copy of F.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     a = float(amplitude_percent)
     if not (np.isfinite(a) and a >= 0):
         raise MeshmarkError(
@@ -198,7 +180,7 @@ def smooth(V, F, iterations, *, step=0.03):
     ``v ← v + λ (mean(N(v)) − v)``, with λ = ``step`` (0.03 in the benchmark). Vertices without
     neighbours stay put. Returns new (V', F').
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     try:
         n_it = int(iterations)
     except (TypeError, ValueError):
@@ -224,7 +206,7 @@ def quantize(V, F, bits):
     levels include both ends; every coordinate snaps to its nearest level. An axis of zero extent is
     left unchanged. Returns new (V', F').
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     try:
         R = int(bits)
     except (TypeError, ValueError):
@@ -252,7 +234,7 @@ def simplify(V, F, fraction_removed, *, method="fast", seed=0):
     Both implementations are deterministic; ``seed`` is accepted for a uniform attack signature.
     Returns new (V', F') with unreferenced vertices removed.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     f = _check_fraction(fraction_removed, "simplification fraction")
     del seed  # deterministic algorithms
     m = F.shape[0]
@@ -298,7 +280,7 @@ def subdivide(V, F, *, scheme="midpoint", return_map=False):
     The input vertices keep their indices 0..n−1 and the edge vertices follow, so ``vertex_map``
     (with ``return_map=True``) is ``[0, 1, …, n−1, −1, …, −1]``.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     n = V.shape[0]
     if scheme == "midpoint":
         edges, he_edge = _unique_edges(F)
@@ -339,7 +321,7 @@ def crop_plane(V, F, fraction_removed, *, direction=None, seed=0, return_map=Fal
     would: kept vertices and faces in their original order. With ``return_map=True`` also returns
     ``vertex_map`` (kept original vertex indices, increasing).
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     f = _check_fraction(fraction_removed, "crop fraction")
     rng = np.random.default_rng(seed)
     if direction is None:
@@ -377,7 +359,7 @@ def crop_ball(V, F, fraction_kept, *, center=None, seed=0, return_map=False):
     """
     from scipy.sparse.csgraph import dijkstra
 
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     f = _check_fraction(fraction_kept, "crop-ball kept fraction", allow_zero=False)
     rng = np.random.default_rng(seed)
     n = V.shape[0]
@@ -424,7 +406,7 @@ def reorder(V, F, *, seed=0, roll_corners=True, return_map=False):
     each face's corners are rotated cyclically by a random amount (orientation is preserved).
     ``return_map=True`` also returns ``vertex_map``.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     rng = np.random.default_rng(seed)
     n, m = V.shape[0], F.shape[0]
     vmap = rng.permutation(n)

@@ -116,7 +116,7 @@ def _score(V, F, payload, params: Params) -> dict:
     return {
         "max_correlation": det.max_correlation,
         "n_detected_regions": det.n_detected_regions,
-        "n_regions": det.n_regions,
+        "n_regions": sum(r.partition == 0 for r in det.regions),  # the default partition
         "detected": det.detected,
         "false_positive_probability": det.false_positive_probability,
         "ber_best_region": ber_best,
@@ -175,6 +175,36 @@ def _paper_name(path_name: str) -> str | None:
     return next((k for k, v in PAPER_MESHES.items() if v == path_name), None)
 
 
+def _correlation_cell(s: dict, pn: str | None, method: str, attack: str) -> str:
+    """Table II cell: our maximum region correlation, the paper's beside it for its meshes."""
+    cell = f"{s['max_correlation']:.2f}"
+    if pn:
+        p = PAPER_TABLE_II[pn][attack][0 if method == "salient" else 1]
+        cell += f" (paper {_fmt(p) if p is not None else 'no'})"
+    return cell
+
+
+def _detected_cell(s: dict, pn: str | None, method: str, attack: str) -> str:
+    """Table III cell: detected / found regions (the paper reports its own method only)."""
+    cell = f"{s['n_detected_regions']}/{s['n_regions']}"
+    if pn and method == "salient":
+        cell += f" (paper {PAPER_TABLE_III[pn][attack]})"
+    return cell
+
+
+def _attack_table(runs: list[dict], cell) -> list[str]:
+    """Header and rows of a per-attack table: one row per mesh and method, one
+    ``cell(stats, paper_name, method, attack)`` per attack of :data:`TABLE_ATTACKS`."""
+    lines = ["| mesh | method | " + " | ".join(TABLE_ATTACKS) + " |",
+             "|---|---|" + "---:|" * len(TABLE_ATTACKS)]
+    for run in runs:
+        pn = _paper_name(run["name"])
+        for method, e in run["methods"].items():
+            cells = [cell(e["table"][a], pn, method, a) for a in TABLE_ATTACKS]
+            lines.append(f"| {run['name']} | {method} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def render_markdown(results: dict) -> str:
     """RESULTS.md from results.json (generated, never edited by hand)."""
     runs = results["meshes"]
@@ -204,33 +234,9 @@ def render_markdown(results: dict) -> str:
                          f"{100 * e['hausdorff_relative']:.3f} % | {_fmt(paper)} | "
                          f"{100 * e['max_displacement_relative']:.3f} % |")
     lines += ["", "## Table II — maximum region correlation after each attack", ""]
-    header = "| mesh | method | " + " | ".join(TABLE_ATTACKS) + " |"
-    lines += [header, "|---|---|" + "---:|" * len(TABLE_ATTACKS)]
-    for run in runs:
-        pn = _paper_name(run["name"])
-        for method, e in run["methods"].items():
-            cells = []
-            for a in TABLE_ATTACKS:
-                ours = e["table"][a]["max_correlation"]
-                cell = f"{ours:.2f}"
-                if pn:
-                    p = PAPER_TABLE_II[pn][a][0 if method == "salient" else 1]
-                    cell += f" (paper {_fmt(p) if p is not None else 'no'})"
-                cells.append(cell)
-            lines.append(f"| {run['name']} | {method} | " + " | ".join(cells) + " |")
+    lines += _attack_table(runs, _correlation_cell)
     lines += ["", "## Table III — regions where the mark is detected (detected / found)", ""]
-    lines += [header, "|---|---|" + "---:|" * len(TABLE_ATTACKS)]
-    for run in runs:
-        pn = _paper_name(run["name"])
-        for method, e in run["methods"].items():
-            cells = []
-            for a in TABLE_ATTACKS:
-                s = e["table"][a]
-                cell = f"{s['n_detected_regions']}/{s['n_regions']}"
-                if pn and method == "salient":
-                    cell += f" (paper {PAPER_TABLE_III[pn][a]})"
-                cells.append(cell)
-            lines.append(f"| {run['name']} | {method} | " + " | ".join(cells) + " |")
+    lines += _attack_table(runs, _detected_cell)
     lines += ["", "## Benchmark grid — best-region correlation / consensus BER", ""]
     lines += ["| mesh | method | attack | strength | max corr | detected regions | BER (consensus) |",
               "|---|---|---|---:|---:|---:|---:|"]

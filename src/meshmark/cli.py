@@ -408,7 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", metavar="IN")
     p.add_argument("output", metavar="OUT")
     _add_mark_options(p, payload=True)
-    p.add_argument("--strength", type=float, default=None, help="alpha of eq. 11 (default 0.1)")
+    p.add_argument("--strength", type=float, default=None, help="alpha of eq. 11 (default 0.2)")
     p.add_argument("--report", metavar="REPORT.json", help="write an embedding report")
     p.set_defaults(func=_cmd_embed)
 
@@ -458,8 +458,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mesh", metavar="MESH")
     p.add_argument("--n-points", type=int, default=6, help="maximum number of points (default 6)")
     p.add_argument("--t", type=float, default=None,
-                   help="diffusion time in units of 1/lambda2 (default 0.1)")
-    p.add_argument("--k", type=int, default=None, help="number of eigenpairs (default 60)")
+                   help="diffusion time in units of 1/lambda2 (default: saliency.DEFAULT_T)")
+    p.add_argument("--k", type=int, default=None,
+                   help="number of eigenpairs (default: saliency.DEFAULT_K)")
     p.add_argument("--json", action="store_true",
                    help="one JSON object; its 'points' is a list of {index, position, adf}")
     p.set_defaults(func=_cmd_salient)

@@ -64,6 +64,7 @@ import numpy as np
 from numba import njit
 
 from meshmark.errors import MeshmarkError
+from meshmark.mesh import check_arrays
 
 UPDATES = ("point", "kimmel-sethian")
 
@@ -488,24 +489,13 @@ def _march(V, F, L, ptr, idx, virt, vlen, vptr, vidx, sources, max_distance, poi
 
 
 def _check_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
-        raise MeshmarkError(f"vertices must be a non-empty (n, 3) array, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise MeshmarkError(f"faces must be an (m, 3) array, got shape {F.shape}")
-    if F.size and not np.issubdtype(F.dtype, np.integer):
-        raise MeshmarkError(f"faces must be integer vertex indices, got dtype {F.dtype}")
-    F = F.astype(np.int64, copy=False)
-    if F.size and (F.min() < 0 or F.max() >= V.shape[0]):
-        raise MeshmarkError(f"face index out of range [0, {V.shape[0]})")
-    if not np.all(np.isfinite(V)):
-        raise MeshmarkError("vertices contain NaN or infinite coordinates")
+    """:func:`meshmark.mesh.check_arrays` (faces may be empty), minus faces repeating a vertex."""
+    V, F = check_arrays(V, F, allow_no_faces=True)
     # faces repeating a vertex index span no triangle; their edges are covered by neighbours
     keep = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])
     if not keep.all():
         F = F[keep]
-    return V, np.ascontiguousarray(F)
+    return V, F
 
 
 def _check_sources(sources, n: int) -> np.ndarray:

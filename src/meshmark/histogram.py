@@ -259,9 +259,36 @@ def read_bits(
 
 
 @njit(cache=True)
+def _energy(rho, w, lo, hi, n_bits, min_count, cap, level, variance, sums, wsum, w2sum):
+    """Mark energy Σ_n min(|s_n − level|, cap) of the norms ``rho`` cut into ``n_bits`` bins of
+    ``[lo, hi]``; bins with an effective count below ``min_count`` count 0. ``sums``, ``wsum`` and
+    ``w2sum`` are (n_bits,) scratch buffers, overwritten (preallocated by the caller's loop)."""
+    width = (hi - lo) / n_bits
+    sums[:] = 0.0
+    wsum[:] = 0.0
+    w2sum[:] = 0.0
+    for k in range(rho.size):
+        x = (rho[k] - lo) / width
+        if x < 0.0 or x > n_bits:
+            continue
+        b = min(int(x), n_bits - 1)
+        f = x - b
+        if variance:
+            f = (2.0 * f - 1.0) ** 2
+        sums[b] += w[k] * f
+        wsum[b] += w[k]
+        w2sum[b] += w[k] * w[k]
+    e = 0.0
+    for b in range(n_bits):
+        if wsum[b] > 0.0 and wsum[b] * wsum[b] >= min_count * w2sum[b]:
+            e += min(abs(sums[b] / wsum[b] - level), cap)
+    return e
+
+
+@njit(cache=True)
 def _sync_energy(rho, w, lo0, hi0, du, dv, n_bits, min_count, cap, level, variance):
-    """Mark energy Σ_n min(|s_n − level|, cap) over the bins of every candidate range
-    ``[lo0 + du[i], hi0 + dv[j]]``; bins with fewer than ``min_count`` norms count 0."""
+    """Mark energy (:func:`_energy`) over the bins of every candidate range
+    ``[lo0 + du[i], hi0 + dv[j]]``; −1 for an empty range."""
     out = np.empty((du.size, dv.size))
     sums = np.zeros(n_bits)
     wsum = np.zeros(n_bits)
@@ -273,26 +300,8 @@ def _sync_energy(rho, w, lo0, hi0, du, dv, n_bits, min_count, cap, level, varian
             out[i, j] = -1.0
             if hi <= lo:
                 continue
-            width = (hi - lo) / n_bits
-            sums[:] = 0.0
-            wsum[:] = 0.0
-            w2sum[:] = 0.0
-            for k in range(rho.size):
-                x = (rho[k] - lo) / width
-                if x < 0.0 or x > n_bits:
-                    continue
-                b = min(int(x), n_bits - 1)
-                f = x - b
-                if variance:
-                    f = (2.0 * f - 1.0) ** 2
-                sums[b] += w[k] * f
-                wsum[b] += w[k]
-                w2sum[b] += w[k] * w[k]
-            e = 0.0
-            for b in range(n_bits):
-                if wsum[b] > 0.0 and wsum[b] * wsum[b] >= min_count * w2sum[b]:
-                    e += min(abs(sums[b] / wsum[b] - level), cap)
-            out[i, j] = e
+            out[i, j] = _energy(rho, w, lo, hi, n_bits, min_count, cap, level, variance,
+                                sums, wsum, w2sum)
     return out
 
 
@@ -352,35 +361,20 @@ def synchronise(
 
 @njit(cache=True)
 def _centre_energy(P, w, centres, lo, hi, n_bits, min_count, cap, level, variance):
-    """Mark energy (as in :func:`_sync_energy`) of the norms from each candidate centre."""
+    """Mark energy (:func:`_energy`) of the norms from each candidate centre."""
     out = np.empty(centres.shape[0])
+    rho = np.empty(P.shape[0])
     sums = np.zeros(n_bits)
     wsum = np.zeros(n_bits)
     w2sum = np.zeros(n_bits)
-    width = (hi - lo) / n_bits
     for c in range(centres.shape[0]):
-        sums[:] = 0.0
-        wsum[:] = 0.0
-        w2sum[:] = 0.0
         for k in range(P.shape[0]):
             dx = P[k, 0] - centres[c, 0]
             dy = P[k, 1] - centres[c, 1]
             dz = P[k, 2] - centres[c, 2]
-            x = (np.sqrt(dx * dx + dy * dy + dz * dz) - lo) / width
-            if x < 0.0 or x > n_bits:
-                continue
-            b = min(int(x), n_bits - 1)
-            f = x - b
-            if variance:
-                f = (2.0 * f - 1.0) ** 2
-            sums[b] += w[k] * f
-            wsum[b] += w[k]
-            w2sum[b] += w[k] * w[k]
-        e = 0.0
-        for b in range(n_bits):
-            if wsum[b] > 0.0 and wsum[b] * wsum[b] >= min_count * w2sum[b]:
-                e += min(abs(sums[b] / wsum[b] - level), cap)
-        out[c] = e
+            rho[k] = np.sqrt(dx * dx + dy * dy + dz * dz)
+        out[c] = _energy(rho, w, lo, hi, n_bits, min_count, cap, level, variance,
+                         sums, wsum, w2sum)
     return out
 
 

@@ -33,6 +33,7 @@ from meshmark.errors import MeshmarkError
 __all__ = [
     "Mesh",
     "MeshReport",
+    "check_arrays",
     "check_mesh",
     "load_mesh",
     "mesh_from_arrays",
@@ -833,6 +834,49 @@ def _check_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
     if F.size and (F.min() < 0 or F.max() >= len(V)):
         raise MeshmarkError(f"face index out of range (0..{len(V) - 1})")
     return V, F
+
+
+def check_arrays(
+    V, F, *, name: str | None = None, allow_no_faces: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Validate the computation arrays of a triangle mesh (the check every algorithm module shares).
+
+    Parameters
+    ----------
+    V : (n, 3) array-like — vertex positions, n ≥ 1, all finite.
+    F : (m, 3) array-like of integers — vertex indices in ``[0, n)``; m ≥ 1 unless ``allow_no_faces``.
+    name : str, optional — prefixed to the error messages (``"mesh 1: faces must …"``).
+    allow_no_faces : bool — accept m = 0 (then the dtype of ``F`` is not checked).
+
+    Returns
+    -------
+    V : (n, 3) float64, C-contiguous; F : (m, 3) int64, C-contiguous. The inputs themselves when
+    they already are so (no copy): callers must not write to them.
+
+    Raises
+    ------
+    MeshmarkError
+        One line naming the problem: shape, dtype, NaN / inf coordinates, index out of range.
+    """
+    pre = f"{name}: " if name else ""
+    try:
+        V = np.asarray(V, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise MeshmarkError(f"{pre}vertices must be a numeric (n, 3) array") from None
+    F = np.asarray(F)
+    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
+        raise MeshmarkError(f"{pre}vertices must be a non-empty (n, 3) array, got shape {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or (F.shape[0] == 0 and not allow_no_faces):
+        what = "an" if allow_no_faces else "a non-empty"
+        raise MeshmarkError(f"{pre}faces must be {what} (m, 3) array, got shape {F.shape}")
+    if F.size and not np.issubdtype(F.dtype, np.integer):
+        raise MeshmarkError(f"{pre}faces must be integer vertex indices, got dtype {F.dtype}")
+    if not np.all(np.isfinite(V)):
+        raise MeshmarkError(f"{pre}vertices contain NaN or infinite coordinates")
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    if F.size and (F.min() < 0 or F.max() >= V.shape[0]):
+        raise MeshmarkError(f"{pre}face index out of range [0, {V.shape[0]})")
+    return np.ascontiguousarray(V), F
 
 
 # --- saving ------------------------------------------------------------------------------------

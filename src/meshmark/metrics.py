@@ -14,30 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from meshmark.errors import MeshmarkError
+from meshmark.mesh import check_arrays
 from meshmark.payload import correlation  # eq. 15, one implementation for detection and metrics
 
 __all__ = [
     "bit_error_rate", "correlation", "hausdorff_distance", "max_displacement", "sample_surface",
     "surface_distances",
 ]
-
-
-def _check_mesh(V, F, name: str) -> tuple[np.ndarray, np.ndarray]:
-    V = np.asarray(V)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
-        raise MeshmarkError(f"{name}: vertices must be a non-empty (n, 3) array, got {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0:
-        raise MeshmarkError(f"{name}: faces must be a non-empty (m, 3) array, got {F.shape}")
-    if not np.issubdtype(F.dtype, np.integer):
-        raise MeshmarkError(f"{name}: faces must be integer indices, got dtype {F.dtype}")
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    if not np.all(np.isfinite(V)):
-        raise MeshmarkError(f"{name}: vertices contain NaN or infinite coordinates")
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise MeshmarkError(f"{name}: face index out of range [0, {V.shape[0]})")
-    return V, F
 
 
 def _check_count(n, name: str) -> int:
@@ -57,7 +40,7 @@ def sample_surface(V, F, n, *, seed=0, return_faces=False):
     (square-root barycentric trick). Returns ``(n, 3)`` points, plus their face indices if
     ``return_faces``.
     """
-    V, F = _check_mesh(V, F, "sample_surface")
+    V, F = check_arrays(V, F, name="sample_surface")
     n = _check_count(n, "number of samples")
     area = 0.5 * np.linalg.norm(
         np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1
@@ -172,8 +155,8 @@ def surface_distances(V1, F1, V2, F2, *, n_samples=200_000, seed=0, include_vert
     -------
     SurfaceDistances
     """
-    V1, F1 = _check_mesh(V1, F1, "mesh 1")
-    V2, F2 = _check_mesh(V2, F2, "mesh 2")
+    V1, F1 = check_arrays(V1, F1, name="mesh 1")
+    V2, F2 = check_arrays(V2, F2, name="mesh 2")
     n = _check_count(n_samples, "n_samples")
     fwd = _one_side(V1, F1, V2, F2, n, seed, include_vertices)
     bwd = _one_side(V2, F2, V1, F1, n, seed + 1, include_vertices)

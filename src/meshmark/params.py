@@ -60,7 +60,7 @@ class Params:
 
     method: str = "salient"
     n_bits: int = 64
-    strength: float = 0.1
+    strength: float = 0.2
     variant: str = "mean"
     min_bin_count: int = 5
     n_regions: int | None = None
@@ -76,7 +76,7 @@ class Params:
     alternative_counts: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)
     embed_passes: int = 10
     follow_passes: int = 3
-    max_boost: float = 3.0
+    max_boost: float = 2.4
     false_positive_rate: float = 1e-6
 
     def __post_init__(self):

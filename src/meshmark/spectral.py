@@ -37,6 +37,7 @@ from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from threadpoolctl import threadpool_limits
 
 from meshmark.errors import MeshmarkError
+from meshmark.mesh import check_arrays
 
 # Near-degenerate triangles: the sine of an angle is floored at this fraction of the product of the
 # two edge lengths (bounds |cot| by ~1e8 instead of inf/NaN); faces whose doubled area is below
@@ -45,22 +46,7 @@ from meshmark.errors import MeshmarkError
 _SIN_FLOOR = 1e-8
 _DEGENERATE_REL = 1e-12
 
-
-def _check_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
-        raise MeshmarkError(f"vertices must be a non-empty (n, 3) array, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0:
-        raise MeshmarkError(f"faces must be a non-empty (m, 3) array, got shape {F.shape}")
-    if not np.issubdtype(F.dtype, np.integer):
-        raise MeshmarkError(f"faces must be integer vertex indices, got dtype {F.dtype}")
-    F = F.astype(np.int64, copy=False)
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise MeshmarkError(f"face index out of range [0, {V.shape[0]})")
-    if not np.all(np.isfinite(V)):
-        raise MeshmarkError("vertices contain NaN or infinite coordinates")
-    return V, F
+_check_mesh = check_arrays  # the name meshmark.saliency imports
 
 
 def _face_geometry(V, F):
@@ -96,7 +82,7 @@ def cotan_stiffness(V, F) -> sp.csr_matrix:
     -------
     scipy.sparse.csr_matrix, (n, n)
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     n = V.shape[0]
     _, cot = _face_geometry(V, F)
     # corner c is opposite the edge (F[:, c+1], F[:, c+2])
@@ -126,7 +112,7 @@ def lumped_mass(V, F) -> sp.dia_matrix:
     -------
     scipy.sparse.dia_matrix, (n, n) diagonal.  Vertices used by no face get mass 0.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     dbl_area, _ = _face_geometry(V, F)
     d = np.bincount(F.ravel(), weights=np.repeat(dbl_area / 6.0, 3), minlength=V.shape[0])
     return sp.diags(d, format="dia")
@@ -194,7 +180,7 @@ def eigenpairs(V, F, k: int, *, solver: str = "cholespy", threads: int | None = 
     eigenvectors : (n, k) float64, D-orthonormal (``H^T D H = I``); rows of vertices used by no face
         are zero.  Each column's entry of largest magnitude is positive.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_arrays(V, F)
     n = V.shape[0]
     used = np.zeros(n, dtype=bool)
     used[F.ravel()] = True
