@@ -4,7 +4,8 @@
 
 Prints, per mesh and method: regions found, embedding passes, bins erased, errors read back on the
 marked mesh, maximum displacement and Hausdorff distance relative to the bounding-box diagonal, and
-the wall times of embed and extract (after imports and numba's first call, which are timed apart).
+the wall times of embed and extract (after imports and numba's first call, which are timed apart),
+and the smallest correlation over the regions of the default partition.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def main() -> None:
                   f"{sum(r.erasures for r in rep.regions):6d} {sum(r.errors for r in rep.regions):6d} "
                   f"{100 * rep.max_displacement / rep.bbox_diagonal:8.3f} {100 * hd:7.3f} "
                   f"{t_embed:8.2f} {t_extract:9.2f} "
-                  f"{min(r.correlation for r in det.regions):8.2f}")
+                  f"{min(r.correlation for r in det.regions if r.partition == 0):8.2f}")
 
 
 if __name__ == "__main__":

@@ -316,8 +316,9 @@ def test_crop_ball_keeps_requested_area_as_one_piece(fraction):
     assert _area(V2, F2) / total == pytest.approx(fraction, abs=0.02)
     np.testing.assert_array_equal(V2, V[vmap])
     assert np.all(np.diff(vmap) > 0)
-    parts = trimesh.Trimesh(V2, F2, process=False).split(only_watertight=False)
-    assert len(parts) == 1
+    from meshmark.mesh import check_mesh
+
+    assert check_mesh(V2, F2).n_components == 1
 
 
 def test_crop_ball_centre_by_point():
