@@ -9,7 +9,8 @@ Settings the paper does not give, stated here and in RESULTS.md:
 * Table II/III "smoothing": 10 iterations of umbrella smoothing with λ = 0.03 (the benchmark's operator);
   "noise 0.1 %": uniform, ±0.1 % of the mean vertex distance to the centroid per coordinate;
   "simplification 30 %": fast-simplification quadric decimation removing 30 % of the faces;
-  "cropping": a random plane cuts away 30 % of the surface area; "RST": random rotation, translation of
+  "cropping": a random plane cuts away 30 % of the surface area — five planes, the median reported,
+  with the number of cuts where the mark was detected; "RST": random rotation, translation of
   up to ½ diagonal per axis, uniform scale in [0.5, 2].
 * Payload: 64 random bits (seeded); no key (the paper's plain method); strength: the default of
   :class:`meshmark.params.Params`.
@@ -21,8 +22,6 @@ Settings the paper does not give, stated here and in RESULTS.md:
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,7 +31,7 @@ import numpy as np
 
 from meshmark import attacks
 from meshmark.errors import MeshmarkError
-from meshmark.mesh import load_mesh
+from meshmark.mesh import atomic_write, load_mesh
 from meshmark.metrics import bit_error_rate, surface_distances
 from meshmark.params import Params
 from meshmark.payload import to_hex
@@ -58,6 +57,9 @@ PAPER_TABLE_III = {
     "Cow": {"none": 8, "rst": 8, "smoothing": 5, "noise": 6, "simplification": 5, "cropping": 7},
     "Elephant": {"none": 7, "rst": 7, "smoothing": 6, "noise": 7, "simplification": 5, "cropping": 5},
 }
+
+#: Random cutting planes scored for the Table II/III cropping cell (median reported).
+CROP_PLANES = 5
 
 TABLE_ATTACKS = ("none", "rst", "smoothing", "noise", "simplification", "cropping")
 METHODS = ("salient", "global")
@@ -152,6 +154,17 @@ def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None) -> dict
         for name, att in table_attacks().items():
             if progress:
                 progress(f"{path.name} {method} table:{name}")
+            if name == "cropping":
+                # One random plane is a lottery (a cut may or may not spare a region's neighbours):
+                # score CROP_PLANES planes and report the median, and how many cuts were detected.
+                runs = [_score(*att.apply(V1, F0, seed + 1 + k), payload, params)
+                        for k in range(CROP_PLANES)]
+                entry["table"][name] = {
+                    **runs[int(np.argsort([r["max_correlation"] for r in runs])[len(runs) // 2])],
+                    "detected_cuts": sum(r["detected"] for r in runs), "cuts": len(runs),
+                    "correlations": [r["max_correlation"] for r in runs],
+                }
+                continue
             V2, F2 = att.apply(V1, F0, seed + 1)
             entry["table"][name] = _score(V2, F2, payload, params)
         for att in grid_attacks(quick):
@@ -178,6 +191,8 @@ def _paper_name(path_name: str) -> str | None:
 def _correlation_cell(s: dict, pn: str | None, method: str, attack: str) -> str:
     """Table II cell: our maximum region correlation, the paper's beside it for its meshes."""
     cell = f"{s['max_correlation']:.2f}"
+    if "cuts" in s:
+        cell += f" [{s['detected_cuts']}/{s['cuts']} cuts detected]"
     if pn:
         p = PAPER_TABLE_II[pn][attack][0 if method == "salient" else 1]
         cell += f" (paper {_fmt(p) if p is not None else 'no'})"
@@ -216,7 +231,8 @@ def render_markdown(results: dict) -> str:
         "",
         "Settings the paper leaves open: smoothing = 10 umbrella iterations, λ = 0.03; noise = uniform "
         "±0.1 % of the mean vertex distance to the centroid; simplification = fast-simplification QEM "
-        "removing 30 % of faces; cropping = a random plane cutting away 30 % of the surface area; RST = "
+        "removing 30 % of faces; cropping = a random plane cutting away 30 % of the surface area, "
+        f"{CROP_PLANES} planes, the median run reported (and the number of cuts detected); RST = "
         "random rotation, translation up to ½ diagonal, scale in [0.5, 2]. Payload: 64 random bits, no "
         "key. A region is *detected* when its correlation is significant at a whole-mesh false-positive "
         "rate of 1e-6. Paper values are printed beside ours as `paper`.",
@@ -316,18 +332,6 @@ def _plots(results: dict, out: Path) -> list[str]:
     return names
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def default_meshes(shared: Path | None = None) -> list[Path]:
     """The three paper meshes in ../shared/meshes (next to the working directory or the package)."""
     candidates = [shared] if shared else [
@@ -354,6 +358,6 @@ def run_bench(meshes: list[Path], out: Path, *, quick: bool, seed: int = 0, comm
         if progress:
             progress("plots")
         results["plots"] = _plots(results, out)
-    _atomic_write(out / "results.json", json.dumps(results, indent=2, default=float))
-    _atomic_write(out / "RESULTS.md", render_markdown(results))
+    atomic_write(out / "results.json", json.dumps(results, indent=2, default=float))
+    atomic_write(out / "RESULTS.md", render_markdown(results))
     return results

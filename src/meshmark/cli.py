@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from meshmark.errors import MeshmarkError
@@ -26,7 +27,7 @@ def _print_json(obj) -> None:
 
 def _progress(args):
     """A tqdm spinner on stderr naming the current stage (None with --quiet)."""
-    if getattr(args, "quiet", False):
+    if getattr(args, "quiet", False) or not sys.stderr.isatty():
         return None, lambda: None
     from tqdm import tqdm
 
@@ -99,21 +100,9 @@ def _cmd_embed(args) -> int:
 
 
 def _write_json_atomic(path, obj) -> None:
-    import os
-    import tempfile
-    from pathlib import Path
+    from meshmark.mesh import atomic_write
 
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent.resolve(), prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=2, allow_nan=False)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
 def _cmd_extract(args) -> int:
@@ -132,7 +121,7 @@ def _cmd_extract(args) -> int:
         _print_json(ext.to_dict())
         return 0
     print(ext.consensus_hex)
-    for r in ext.regions:
+    for r in (r for r in ext.regions if r.partition == 0):
         print(f"region {r.id}: seed {r.seed_vertex}, {r.n_vertices} vertices, bits {to_hex(r.bits)}"
               f", {r.erasures} erasures")
     return 0
@@ -154,10 +143,13 @@ def _cmd_detect(args) -> int:
         _print_json(det.to_dict())
     else:
         verdict = "DETECTED" if det.detected else "not detected"
+        primary = sum(r.partition == 0 for r in det.regions)
         print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold {det.threshold:.3f}),"
-              f" {det.n_detected_regions}/{det.n_regions} regions, false-positive probability "
+              f" found in {det.n_detected_regions} of {primary} regions ({det.n_regions} read, with"
+              f" alternative partitions), false-positive probability "
               f"{det.false_positive_probability:.3g}")
-        for r in det.regions:
+        shown = [r for r in det.regions if r.partition == 0 or r.detected]
+        for r in shown:
             print(f"region {r.id}: seed {r.seed_vertex}, {r.n_vertices} vertices, "
                   f"correlation {r.correlation:.3f}, {r.erasures} erasures"
                   f"{', detected' if r.detected else ''}")
@@ -363,7 +355,7 @@ def _cmd_bench(args) -> int:
     out = Path(args.out)
     bar = None
     update = None
-    if not args.quiet:
+    if not args.quiet and sys.stderr.isatty():
         from tqdm import tqdm
 
         bar = tqdm(total=None, file=sys.stderr, bar_format="{desc} [{elapsed}]", mininterval=0.5)
@@ -487,13 +479,16 @@ def main(argv: list[str] | None = None) -> int:
     except MeshmarkError as exc:
         print(f"meshmark: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `meshmark … --json | head`: the reader left, nothing to report
+        try:
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (keep interpreter shutdown quiet)
+        except OSError:
+            pass
+        return 0
     except OSError as exc:
         print(f"meshmark: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
               file=sys.stderr)
         return 2
-    except BrokenPipeError:  # e.g. `meshmark … --json | head`
-        sys.stderr.close()
-        return 0
     except KeyboardInterrupt:
         print("meshmark: interrupted", file=sys.stderr)
         return 130

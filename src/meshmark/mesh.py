@@ -1066,8 +1066,12 @@ def _write_generic(mesh: Mesh, fmt: str) -> bytes:
     return head.encode("ascii") + vrec.tobytes() + fbuf.tobytes()
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write to a temp file in the target directory, fsync, then rename over ``path``."""
+def atomic_write(path, data: bytes | str) -> None:
+    """Write ``data`` to a temp file in the target directory, fsync, then rename over ``path``
+    (keeping an existing file's permissions, else the umask's). Nothing is left on failure."""
+    path = Path(path)
+    if isinstance(data, str):
+        data = data.encode("utf-8")
     d = path.parent
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=d)
     try:
@@ -1119,7 +1123,7 @@ def save_mesh(mesh: Mesh, path) -> None:
     else:
         data = _write_generic(mesh, fmt)
     try:
-        _atomic_write(path, data)
+        atomic_write(path, data)
     except OSError as exc:
         raise _fail(path, f"cannot write file ({exc.strerror or exc})") from None
 
