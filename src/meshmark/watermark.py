@@ -12,26 +12,45 @@ Pipeline (the same on both sides, so extraction is blind):
 
 Choices the paper leaves open, and why
 ---------------------------------------
-* **Region centre: the area-weighted centroid of the region's vertices** (``centre="centroid"``). The
-  salient point itself would not move under embedding (its ρ is 0), but after noise or simplification
-  the detector may pick a neighbouring vertex: a shift of one edge length moves every norm by up to an
-  edge, several bins at N = 64. The centroid averages thousands of vertices, so noise, a shifted seed
-  and boundary jitter move it far less. Area weights make it a property of the surface rather than of
-  its sampling (simplification, subdivision).
-* **Bin statistics weighted by vertex area** (``weighting="area"``), for the same reason.
-* **ρ range: the region's min and max norm** (``range_quantiles=(0, 1)``, the paper's eq. 7–8); both
-  are fixed points of the power map, so embedding never changes the range.
-* **Closed-loop embedding.** The centroid moves when norms change, and the ADF maxima and Voronoi
-  boundaries can shift a little once the mesh is marked. So after embedding, the extractor is run on the
-  marked mesh; when any region does not read back every bit, the *original* mesh is marked again using
-  the regions, centres and ranges found on the marked one, up to ``embed_passes`` times. The fixed point
-  is reached in one or two passes: the geometry the extractor sees is then the geometry that was used.
-  :class:`EmbedReport` says, region by region, what the final marked mesh reads back.
-* **Regions too small** to give every bin ``min_bin_count`` vertices on average are not marked (and
-  reported); a mesh with no usable region is an error.
+The hard part is that the extractor must find, on the marked (and perhaps attacked) mesh, the same
+regions, centres and norm ranges the embedder used, to a fraction of a bin width (a region's radius
+/ 64), while the embedding itself moves vertices by about a bin width. Every choice below serves that.
+
+* **Geometry on a smoothed copy** (``analysis_smoothing``): salient points, Voronoi cells and weights
+  are computed after one implicit heat step (:func:`analysis_positions`), which hardly sees the
+  embedding's ripples; the bins are read on the real positions.
+* **Region centre: a weighted centroid** (``centre="centroid"``). The salient vertex would not move
+  under embedding, but re-detection can pick a neighbouring vertex, moving every norm by up to an edge
+  (several bins). Weights = vertex area on the smoothed copy × a taper that fades to 0 towards the
+  Voronoi boundary (:func:`_boundary_taper`, Euclidean gaps to continuous ADF *anchors*, see
+  :func:`_anchors`), so vertices that change region carry no weight. Measured on the bunny: an
+  unweighted cell centroid moved up to one bin width after embedding alone; the tapered one ≤ 0.2.
+* **Bin statistics weighted by area** (``weighting="area"``): a statistic of the surface rather than of
+  its sampling. Measured after 30 % simplification, Cho's global method: 0.06/0.28/0.0 correlation with
+  vertex counts, 1.0/0.84/0.85 with area (bunny/spot/elephant).
+* **ρ range: tail means** (``range_quantiles=(0.02, 0.9)``): ρ_min, ρ_max are the weighted means of the
+  lowest 2 % and highest 10 % of the weight mass, continuous in the weights where the min/max jump; the
+  top 10 % is mostly the tapered band, whose bins would be too sparse anyway.
+* **Fixed point inside the embedding**: moving vertices moves the centroid and the range, so
+  :func:`_mark` iterates ``(c, range) = measure(mark(V0; c, range))`` to convergence.
+* **Closed loop**: after marking, the extractor runs on the marked mesh; bins that read wrong or weakly
+  are pushed harder (up to ``max_boost``·α), and the original is marked again with the geometry found
+  on the marked mesh (for ``follow_passes`` passes, then held), up to ``embed_passes``; the best pass
+  is kept. ``python benchmarks/bench_roundtrip.py`` (15 random payloads on the three paper meshes):
+  90/90 regions read every bit; the payload of ``bench_watermark.py`` left 2 wrong bins on the
+  elephant, so this is not a guarantee. :class:`EmbedReport` says, region by region, what the marked
+  mesh reads back.
+* **Blind resynchronisation** at extraction (:func:`meshmark.histogram.synchronise_centre`,
+  :func:`meshmark.histogram.synchronise`): the centre and the range ends are searched for the largest
+  payload-blind mark energy, moving only for a clear gain.
+* **Alternative partitions** at extraction (``alternative_counts``): a crop removes salient points and
+  promotes others, so the regions of the top n points for n = 2…8 are read too; detection corrects for
+  every region read.
+* **Regions too small** for ``n_bits × min_bin_count`` effective vertices are not marked (and
+  reported); a mesh with no usable region is an error. Small meshes get fewer regions.
 * Every region carries the whole payload; detection takes the best region (eq. 15, exact null
   distribution, Šidák over the regions read, see :mod:`meshmark.payload`) and the consensus is a soft
-  majority vote of the regions' bin margins.
+  majority vote of the detected regions' bin margins.
 """
 
 from __future__ import annotations
