@@ -48,6 +48,7 @@ class Params:
         (:func:`meshmark.histogram.synchronise_centre`); 0 disables.
     alternative_counts : extraction also reads the regions of the top n salient points for each of
         these n (see :func:`meshmark.watermark.extract_arrays`); () reads the default count only.
+    sync_rounds : how many times the centre and range searches alternate.
     embed_passes : at most this many re-embeddings from the original, each using the regions, centres
         and ranges that extraction finds on the previous marked mesh, until every region reads back
         every bit.
@@ -73,6 +74,7 @@ class Params:
     range_quantiles: tuple[float, float] = (0.02, 0.9)
     sync_search: float = 0.5
     sync_centre: float = 0.3
+    sync_rounds: int = 2
     alternative_counts: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)
     embed_passes: int = 10
     follow_passes: int = 3

@@ -344,7 +344,7 @@ def _read_region(V, region: Region, params: Params) -> tuple[BinReading, Region]
     common = dict(weights=region.weights, min_count=params.min_bin_count, variant=params.variant,
                   strength=params.strength)
     centre, rng = region.centre, region.rho_range
-    for _ in range(2 if params.sync_centre > 0 else 1):  # alternate: centre, then range
+    for _ in range(params.sync_rounds):  # alternate: centre, then range
         centre = synchronise_centre(P, centre, params.n_bits, rng, search=params.sync_centre,
                                     **common)
         rho = np.linalg.norm(P - centre, axis=1)
