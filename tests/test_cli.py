@@ -150,3 +150,18 @@ def test_bench_writes_tables_and_plots(tmp_path):
         assert len(entry["grid"]) >= 10
     assert (tmp_path / "robustness.png").stat().st_size > 1000
     assert results["plots"]
+
+
+def test_salient_and_regions_commands(tmp_path, capsys):
+    assert main(["salient", str(SMALL), "--json"]) == 0
+    pts = json.loads(capsys.readouterr().out)["points"]
+    assert len(pts) >= 2 and {"index", "position", "adf"} <= set(pts[0])
+    out = tmp_path / "regions.ply"
+    assert main(["regions", str(SMALL), "--json", "--out", str(out)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["n_unreached_vertices"] == 0
+    assert sum(r["n_vertices"] for r in info["regions"]) == info["n_vertices"]
+    coloured = load_mesh(out)
+    colours = coloured.vertex_attributes["color"]
+    assert len(np.unique(colours[:, :3], axis=0)) == info["n_regions"]
+    np.testing.assert_array_equal(coloured.faces, load_mesh(SMALL).faces)
