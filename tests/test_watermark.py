@@ -171,3 +171,11 @@ def test_bad_input_is_a_clear_error():
         Params(strength=0.6)
     with pytest.raises(MeshmarkError):
         Params(method="nope")
+
+
+def test_package_exports_the_main_api():
+    import meshmark
+
+    assert meshmark.embed is embed and meshmark.Params is Params
+    with pytest.raises(AttributeError):
+        meshmark.no_such_thing  # noqa: B018
