@@ -179,3 +179,13 @@ def test_package_exports_the_main_api():
     assert meshmark.embed is embed and meshmark.Params is Params
     with pytest.raises(AttributeError):
         meshmark.no_such_thing  # noqa: B018
+
+
+@pytest.mark.parametrize("centre", ["anchor", "seed"])
+def test_other_region_centres_round_trip(centre):
+    V, F = _bumpy_sphere(seed=2)
+    params = Params(centre=centre)
+    V1, report = embed_arrays(V, F, PAYLOAD, params=params)
+    assert report.all_bits_read_back
+    det = detect_from(extract_arrays(V1, F, params=params), PAYLOAD, params)
+    assert all(r.correlation == pytest.approx(1.0) for r in det.regions if r.partition == 0)

@@ -8,7 +8,7 @@ from meshmark.errors import MeshmarkError
 
 METHODS = ("salient", "global")
 VARIANTS = ("mean", "variance")
-CENTRES = ("centroid", "seed")
+CENTRES = ("centroid", "seed", "anchor")
 WEIGHTINGS = ("area", "count")
 
 
@@ -28,7 +28,12 @@ class Params:
     n_regions : number of salient points (regions) asked of the detector; None: its default.
     saliency : extra keyword arguments for :func:`meshmark.saliency.salient_points` (e.g. ``t``, ``k``),
         as a tuple of (name, value) pairs so that the dataclass stays hashable.
-    centre : "centroid" (area-weighted centroid of the region) or "seed" (the salient point).
+    centre : "centroid" (weighted centroid of the region, the default), "seed" (the salient vertex) or
+        "anchor" (the continuous ADF-weighted peak position, see ``watermark._anchors``). Measured with
+        ``meshmark bench --quick``: "anchor" reads smoothing better (6/6 regions on all three meshes
+        against 3–5/6) and cropping about as well, but its distortion reaches 0.28–0.4 % of the diagonal
+        (over the paper's 0.3 %) and ``benchmarks/bench_roundtrip.py`` found 87/90 regions clean
+        (centroid: 90/90), so it is not the default.
     weighting : "area" (bin statistics weighted by vertex area) or "count" (Cho's plain mean).
     analysis_smoothing : the salient points, regions and weights are found on the mesh smoothed by one
         implicit heat step of length this × √area (see :func:`meshmark.watermark.analysis_positions`);

@@ -262,18 +262,24 @@ def _partition(V, F, S, points, base, params: Params) -> tuple[Region, ...]:
     """Regions of the geodesic Voronoi diagram of ``points`` (found on S), measured on V."""
     regions = voronoi_regions(S, F, points.indices)
     area = float(lumped_mass(S, F).diagonal().sum())
-    taper = _boundary_taper(S, regions, _anchors(S, points, area, params), params)
-    return _measure(V, list(regions.vertices), [int(x) for x in regions.seeds], base, taper, params)
+    anchors = _anchors(S, points, area, params)
+    taper = _boundary_taper(S, regions, anchors, params)
+    return _measure(V, list(regions.vertices), [int(x) for x in regions.seeds], base, taper, params,
+                    anchors=anchors)
 
 
-def _measure(V, groups, seeds, base, taper, params: Params) -> tuple[Region, ...]:
+def _measure(V, groups, seeds, base, taper, params: Params, anchors=None) -> tuple[Region, ...]:
     out = []
     for i, (idx, seed) in enumerate(zip(groups, seeds, strict=True)):
         idx = np.asarray(idx, dtype=np.int64)
         w = base[idx] * taper[idx]
         if idx.size < 2 or not w.sum() > 0:
             continue
-        centre, rng = _centre_and_range(V, idx, w, seed, params)
+        if params.centre == "anchor" and anchors is not None:
+            centre = anchors[i].copy()
+            rng = _norm_range(V[idx], w, centre, params)
+        else:
+            centre, rng = _centre_and_range(V, idx, w, seed, params)
         if rng[1] <= rng[0]:
             continue
         out.append(Region(id=i, seed_vertex=seed, vertices=idx, weights=w, centre=centre,
@@ -389,7 +395,8 @@ def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
                                                  else None) if boost else 1.0)
         for _ in range(30):
             Q = _mark_region(P, region, bin_bits, centre, rng, strength, params)
-            new_centre = centre if params.centre == "seed" else _centroid(Q, region.weights)
+            held = params.centre in ("seed", "anchor") and region.seed_vertex >= 0
+            new_centre = centre if held else _centroid(Q, region.weights)
             new_rng = _norm_range(Q, region.weights, new_centre, params)
             step = max(np.linalg.norm(new_centre - centre), abs(new_rng[0] - rng[0]),
                        abs(new_rng[1] - rng[1]))
