@@ -127,7 +127,8 @@ def _score(V, F, payload, params: Params) -> dict:
     }
 
 
-def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None) -> dict:
+def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None,
+               base: Params | None = None) -> dict:
     """Everything the bench measures on one mesh, both methods."""
     mesh = load_mesh(path)
     V0, F0 = mesh.vertices, mesh.faces
@@ -137,7 +138,7 @@ def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None) -> dict
     result = {"mesh": str(path), "name": path.name, "n_vertices": len(V0), "n_faces": len(F0),
               "payload": to_hex(payload), "methods": {}}
     for method in METHODS:
-        params = Params(method=method)
+        params = (base or Params()).replace(method=method)
         t0 = time.perf_counter()
         V1, report = embed_arrays(V0, F0, payload, params=params)
         t_embed = time.perf_counter() - t0
@@ -345,14 +346,16 @@ def default_meshes(shared: Path | None = None) -> list[Path]:
 
 
 def run_bench(meshes: list[Path], out: Path, *, quick: bool, seed: int = 0, command: str = "",
+              params: Params | None = None,
               progress=None, plots: bool = True) -> dict:
     """Run the bench on ``meshes`` and write results.json, RESULTS.md and plots into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    runs = [bench_mesh(Path(m), quick=quick, seed=seed, progress=progress) for m in meshes]
+    runs = [bench_mesh(Path(m), quick=quick, seed=seed, progress=progress, base=params)
+            for m in meshes]
     results = {"command": command or "meshmark bench", "quick": quick, "seed": seed,
                "date": time.strftime("%Y-%m-%d"), "meshes": runs,
-               "params": Params().to_dict()}
+               "params": (params or Params()).to_dict()}
     results["total_seconds"] = time.perf_counter() - t0
     if plots:
         if progress:

@@ -365,10 +365,12 @@ def _cmd_bench(args) -> int:
             bar.update(0)
 
     command = "meshmark bench " + " ".join(
-        ([str(m) for m in args.meshes]) + ["--out", str(args.out)] + (["--quick"] if args.quick else []))
+        ([str(m) for m in args.meshes]) + ["--out", str(args.out)] + (["--quick"] if args.quick else [])
+        + ([] if args.strength is None else ["--strength", str(args.strength)]))
     try:
+        params = None if args.strength is None else _params(args)
         results = run_bench(meshes, out, quick=args.quick, seed=args.seed, command=command,
-                            progress=update)
+                            progress=update, params=params)
     finally:
         if bar is not None:
             bar.close()
@@ -393,6 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="bench-out", help="output directory (default bench-out)")
     p.add_argument("--quick", action="store_true", help="two strengths per attack family, fewer samples")
     p.add_argument("--seed", type=int, default=0, help="payload and attack seed")
+    p.add_argument("--strength", type=float, default=None, help="alpha of eq. 11 (default 0.2)")
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
     p.set_defaults(func=_cmd_bench)
 

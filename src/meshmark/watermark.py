@@ -26,8 +26,9 @@ regions, centres and norm ranges the embedder used, to a fraction of a bin width
   :func:`_anchors`), so vertices that change region carry no weight. Measured on the bunny: an
   unweighted cell centroid moved up to one bin width after embedding alone; the tapered one ≤ 0.2.
 * **Bin statistics weighted by area** (``weighting="area"``): a statistic of the surface rather than of
-  its sampling. Measured after 30 % simplification, Cho's global method: 0.06/0.28/0.0 correlation with
-  vertex counts, 1.0/0.84/0.85 with area (bunny/spot/elephant).
+  its sampling. Measured in a development run (α = 0.1, ad-hoc script) after 30 % simplification, Cho's
+  global method: 0.06/0.28/0.0 correlation with vertex counts, 1.0/0.84/0.85 with area
+  (bunny/spot/elephant).
 * **ρ range: tail means** (``range_quantiles=(0.02, 0.9)``): ρ_min, ρ_max are the weighted means of the
   lowest 2 % and highest 10 % of the weight mass, continuous in the weights where the min/max jump; the
   top 10 % is mostly the tapered band, whose bins would be too sparse anyway.
