@@ -30,10 +30,11 @@ class Params:
         as a tuple of (name, value) pairs so that the dataclass stays hashable.
     centre : "centroid" (weighted centroid of the region, the default), "seed" (the salient vertex) or
         "anchor" (the continuous ADF-weighted peak position, see ``watermark._anchors``). Measured with
-        ``meshmark bench --quick``: "anchor" reads smoothing better (6/6 regions on all three meshes
-        against 3–5/6) and cropping about as well, but its distortion reaches 0.28–0.4 % of the diagonal
-        (over the paper's 0.3 %) and ``benchmarks/bench_roundtrip.py`` found 87/90 regions clean
-        (centroid: 90/90), so it is not the default.
+        ``meshmark bench --quick`` after switching this default: "anchor" reads smoothing better (6/6
+        regions on all three meshes against 3–5/6) and cropping about as well, but its maximum
+        displacement reaches 0.28 % of the diagonal on the paper meshes (0.4 % on bunny_npm, over the
+        paper's 0.3 %) and ``benchmarks/bench_roundtrip.py`` found 87/90 regions clean (centroid:
+        90/90), so it is not the default.
     weighting : "area" (bin statistics weighted by vertex area) or "count" (Cho's plain mean).
     analysis_smoothing : the salient points, regions and weights are found on the mesh smoothed by one
         implicit heat step of length this × √area (see :func:`meshmark.watermark.analysis_positions`);
