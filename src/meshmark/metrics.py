@@ -15,7 +15,10 @@ import numpy as np
 
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import check_arrays
-from meshmark.payload import correlation  # eq. 15, one implementation for detection and metrics
+from meshmark.payload import (  # eq. 15, one implementation for detection and metrics
+    check_bit_vectors,
+    correlation,
+)
 
 __all__ = [
     "bit_error_rate", "correlation", "hausdorff_distance", "max_displacement", "sample_surface",
@@ -198,18 +201,6 @@ def max_displacement(V1, V2) -> float:
     return float(np.linalg.norm(A - B, axis=1).max())
 
 
-def _check_signatures(w, w2, name: str) -> tuple[np.ndarray, np.ndarray]:
-    a = np.asarray(w, dtype=np.float64).reshape(-1)
-    b = np.asarray(w2, dtype=np.float64).reshape(-1)
-    if a.size == 0 or a.shape != b.shape:
-        raise MeshmarkError(
-            f"{name} needs two non-empty signatures of equal length, got {a.size} and {b.size}"
-        )
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        raise MeshmarkError(f"{name}: signatures contain NaN or infinite values")
-    return a, b
-
-
 def bit_error_rate(w, w_extracted, erasures=None, *, erasure_cost=1.0) -> float:
     """Fraction of signature bits extracted wrongly.
 
@@ -229,7 +220,7 @@ def bit_error_rate(w, w_extracted, erasures=None, *, erasure_cost=1.0) -> float:
     -------
     float in [0, 1]
     """
-    a, b = _check_signatures(w, w_extracted, "bit_error_rate")
+    a, b = check_bit_vectors(w, w_extracted, "bit_error_rate")
     errors = (a != b).astype(np.float64)
     if erasures is not None:
         e = np.asarray(erasures)

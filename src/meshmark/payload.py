@@ -111,6 +111,19 @@ def unscramble(bin_values, key: str | None, *, signed: bool = False) -> np.ndarr
     return (out ^ mask).astype(np.int8)
 
 
+def check_bit_vectors(w, w_read, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Two non-empty, equally long, finite vectors as float64 (one-line error naming ``name``)."""
+    a = np.asarray(w, dtype=np.float64).reshape(-1)
+    b = np.asarray(w_read, dtype=np.float64).reshape(-1)
+    if a.size == 0 or a.shape != b.shape:
+        raise MeshmarkError(
+            f"{name} needs two non-empty bit vectors of equal length, got {a.size} and {b.size}"
+        )
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise MeshmarkError(f"{name}: bit vectors contain NaN or infinite values")
+    return a, b
+
+
 def correlation(w, w_read) -> float:
     """Correlation between embedded and extracted bits (eq. 15), in [−1, 1].
 
@@ -121,14 +134,7 @@ def correlation(w, w_read) -> float:
     must not reward it (an extractor that always read all ones would otherwise "detect" an all-ones
     payload), and 0 is what a random guess scores. :func:`_null_tail` uses the same rule.
     """
-    a = np.asarray(w, dtype=np.float64).reshape(-1)
-    b = np.asarray(w_read, dtype=np.float64).reshape(-1)
-    if a.size == 0 or a.shape != b.shape:
-        raise MeshmarkError(
-            f"correlation needs two non-empty bit vectors of equal length, got {a.size} and {b.size}"
-        )
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        raise MeshmarkError("correlation: bit vectors contain NaN or infinite values")
+    a, b = check_bit_vectors(w, w_read, "correlation")
     da, db = a - a.mean(), b - b.mean()
     saa, sbb = float(da @ da), float(db @ db)
     # relative tolerance: the floating-point residue of a constant vector is not variance

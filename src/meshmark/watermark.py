@@ -60,9 +60,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+import scipy.sparse as sp
 
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
+from meshmark.mesh import check_arrays
 from meshmark.params import Params
 from meshmark.payload import (
     correlation,
@@ -102,16 +104,6 @@ class Region:
         return float(w.sum() ** 2 / (w * w).sum()) if w.size and (w * w).sum() > 0 else 0.0
 
 
-def _check_arrays(V, F):
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise MeshmarkError("watermarking needs vertices (n, 3) and triangles (m, 3)")
-    if not np.all(np.isfinite(V)):
-        raise MeshmarkError("vertices contain NaN or infinite coordinates")
-    return V, F
-
-
 def _base_weights(S, F, params: Params) -> np.ndarray:
     """Per-vertex weight of the bin statistics: 1 (Cho's count) or the vertex's lumped area (eq. 2)
     on the analysis positions S, divided by the mean area (scale-free). Area makes a bin's mean a
@@ -144,8 +136,7 @@ def analysis_positions(V, F, params: Params = Params()) -> np.ndarray:
     d = D.diagonal()
     # Unreferenced vertices have no mass and no stiffness: keep them fixed (identity rows).
     free = d > 0
-    A = (D - t * Q).tocsc()
-    A = A + __import__("scipy.sparse", fromlist=["diags"]).diags(np.where(free, 0.0, 1.0))
+    A = (D - t * Q + sp.diags(np.where(free, 0.0, 1.0))).tocsc()
     solve = factorized(A)
     rhs = V * np.where(free, d, 1.0)[:, None]
     return np.column_stack([solve(rhs[:, j]) for j in range(3)])
@@ -301,7 +292,7 @@ def analyse_partitions(V, F, params: Params = Params(), *, counts=None,
     for each ``n`` in ``counts``. Salient points are selected greedily by persistence, so the top
     ``n`` of a larger selection are the selection of ``n``.
     """
-    V, F = _check_arrays(V, F)
+    V, F = check_arrays(V, F)
     referenced = np.unique(F)
     if params.method == "global":
         base = _base_weights(V, F, params)
@@ -513,7 +504,7 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     V_marked : (n, 3) float64 — only positions of marked regions change.
     report : EmbedReport
     """
-    V0, F = _check_arrays(V, F)
+    V0, F = check_arrays(V, F)
     bits = _bits_array(payload, params)
     bin_bits = scramble(bits, key)
     regions = analyse(V0, F, params, progress=progress)
@@ -640,7 +631,7 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     survivors; one of the alternative partitions often restores them. Detection corrects for every
     region read. The consensus is voted by the default partition only.
     """
-    V, F = _check_arrays(V, F)
+    V, F = check_arrays(V, F)
     parts = analyse_partitions(V, F, params, counts=list(params.alternative_counts),
                                progress=progress)
     if progress:
