@@ -1,0 +1,88 @@
+"""Blind recovery of local carriers after crops (the geometry half of the cropping issue).
+
+    python benchmarks/bench_carriers.py [MESH ...] [--cuts 5] [--seed 0]
+
+For each mesh (default: the paper's three and bimba, casting, fandisk from ../shared/meshes), the
+embedder's carriers are chosen (:func:`meshmark.carriers.choose_carriers`); then for ``--cuts``
+random crops of each kind — plane cuts removing 10 / 30 / 50 % of the area, and balls keeping 50 %
+around a random vertex — the blind search (:func:`meshmark.carriers.find_pairs`) runs on the
+cropped mesh. Printed per mesh and kind: carriers the crop left whole (both balls), how many of
+those the search found again exactly (centre and radius within 1e-7 of the diagonal), the crops in
+which at least one carrier was left whole / was found, the readings the search returned (what a
+detector would have to correct for) and its time. No payload is embedded: this measures whether
+the extractor can find the carriers, not whether it can read them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from meshmark import attacks
+from meshmark.carriers import ball, choose_carriers, find_pairs, geometry
+from meshmark.mesh import load_mesh
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
+DEFAULT = ("bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "casting", "fandisk")
+KINDS = (("plane", 0.10), ("plane", 0.30), ("plane", 0.50), ("ball", 0.50))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("meshes", nargs="*")
+    ap.add_argument("--cuts", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    paths = [Path(m) for m in args.meshes] or [SHARED / f"{n}.ply" for n in DEFAULT]
+    print(f"{'mesh':16} {'crop':10} {'whole':>6} {'found':>6} {'cuts≥1 whole':>13} "
+          f"{'cuts≥1 found':>13} {'readings':>9} {'search s':>9}")
+    for path in paths:
+        mesh = load_mesh(path)
+        V, F = mesh.vertices, mesh.faces
+        g = geometry(V, F)
+        t0 = time.perf_counter()
+        c, p, R = find_pairs(g)
+        t_find = time.perf_counter() - t0
+        sel = choose_carriers(g, c, p, R)
+        c, p, R = c[sel], p[sel], R[sel]
+        print(f"{path.stem:16} carriers {len(c)}, R/diag {np.round(np.sort(R / g.diagonal), 3)}, "
+              f"search on the whole mesh {t_find:.1f} s", flush=True)
+        for kind, frac in KINDS:
+            whole = found = any_whole = any_found = 0
+            readings, secs = [], []
+            for k in range(args.cuts):
+                seed = args.seed + 1000 * k + int(100 * frac)
+                if kind == "plane":
+                    V2, F2, vmap = attacks.crop_plane(V, F, frac, seed=seed, return_map=True)
+                else:
+                    V2, F2, vmap = attacks.crop_ball(V, F, frac, seed=seed, return_map=True)
+                kept = np.zeros(len(V), bool)
+                kept[vmap] = True
+                g2 = geometry(V2, F2)
+                t0 = time.perf_counter()
+                c2, _, R2 = find_pairs(g2)
+                secs.append(time.perf_counter() - t0)
+                readings.append(len(c2))
+                w = f = 0
+                for i in range(len(c)):
+                    if not (kept[ball(g, c[i], R[i])].all() and kept[ball(g, p[i], R[i])].all()):
+                        continue
+                    w += 1
+                    if len(c2):
+                        err = np.min(np.linalg.norm(c2 - c[i], axis=1) + np.abs(R2 - R[i]))
+                        f += err < 1e-7 * g.diagonal
+                whole += w
+                found += f
+                any_whole += w > 0
+                any_found += f > 0
+            label = f"{kind} {int(frac * 100)}%" + (" kept" if kind == "ball" else "")
+            print(f"{path.stem:16} {label:10} {whole:6d} {found:6d} {any_whole:>9d}/{args.cuts:<3d} "
+                  f"{any_found:>9d}/{args.cuts:<3d} {int(np.median(readings)):9d} "
+                  f"{np.median(secs):9.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,210 @@
+"""Tests of meshmark.carriers: per-mesh geometry, mean-shift centres, partner pairs, local carriers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from meshmark import attacks
+from meshmark.carriers import (
+    LocalSearch,
+    ball,
+    find_pairs,
+    geometry,
+    global_carrier,
+    local_carrier,
+    mean_shift,
+    pair_fixed_point,
+    pair_stability,
+    tail_mean,
+    tail_weights,
+)
+from meshmark.errors import MeshmarkError
+
+
+def icosphere(sub=4):
+    m = trimesh.creation.icosphere(subdivisions=sub)
+    return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+
+
+def bumpy(sub=4, seed=3):
+    """A sphere with a dozen random Gaussian bumps: many distinct mean-shift modes."""
+    V, F = icosphere(sub)
+    rng = np.random.default_rng(seed)
+    dirs = rng.normal(size=(12, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    amp = rng.uniform(0.15, 0.35, 12)
+    r = 1 + sum(a * np.exp(-np.sum((V - d) ** 2, 1) / (2 * 0.2**2)) for a, d in zip(amp, dirs,
+                                                                                    strict=True))
+    return V * r[:, None], F
+
+
+def test_geometry_areas_and_normals_on_the_sphere():
+    V, F = icosphere(4)
+    g = geometry(V, F)
+    assert g.total_area == pytest.approx(4 * np.pi, rel=5e-3)
+    assert np.allclose(np.linalg.norm(g.normal, axis=1), 1.0)
+    # outward: the vertex normal of a unit sphere is the position itself
+    assert np.min(np.einsum("ij,ij->i", g.normal, V)) > 0.999
+    assert g.diagonal == pytest.approx(2 * np.sqrt(3), rel=1e-2)
+
+
+def test_zero_area_mesh_is_refused():
+    V = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], float)
+    with pytest.raises(MeshmarkError, match="zero surface area"):
+        geometry(V, np.array([[0, 1, 2]]))
+
+
+@pytest.mark.parametrize("R", [0.05, 0.3, 1.5, 5.0])
+def test_ball_matches_brute_force(R):
+    V, F = bumpy()
+    g = geometry(V, F)
+    for c in (V[0], V[500], np.array([0.1, -0.2, 0.3])):
+        brute = np.flatnonzero(np.linalg.norm(V - c, axis=1) < R)
+        assert np.array_equal(ball(g, c, R), brute)
+
+
+def test_mean_shift_on_a_sphere_moves_only_radially():
+    # On a sphere every direction is alike: the tapered-ball centroid around a point lies on the
+    # radial line through it, below the surface, at a depth that does not depend on the direction.
+    V, F = icosphere(5)
+    g = geometry(V, F)
+    starts = np.array([[0.05, 0.0, 1.0], [0.0, -0.08, 1.0], [0.6, 0.6, 0.5], [-1.0, 0.1, 0.0]])
+    C = mean_shift(g, starts, 0.6, tol=1e-12, iters=2000)
+    assert np.all(np.isfinite(C))
+    u = starts / np.linalg.norm(starts, axis=1)[:, None]
+    r = np.linalg.norm(C, axis=1)
+    assert np.abs(np.einsum("ij,ij->i", C / r[:, None], u) - 1).max() < 1e-3
+    assert np.ptp(r) < 2e-3 and 0.85 < r.min() and r.max() < 0.99
+
+
+def test_mean_shift_of_an_empty_ball_is_nan():
+    V, F = icosphere(3)
+    g = geometry(V, F)
+    assert np.all(np.isnan(mean_shift(g, np.array([[10.0, 0, 0]]), 0.5)))
+
+
+def _some_pair(g):
+    c, p, R = find_pairs(g)
+    assert len(c) > 0
+    st = pair_stability(g, c, p, R)
+    i = int(np.argmax(st - 1e-3 * R / g.diagonal))  # the most stable, then the smallest
+    return c[i], p[i], R[i]
+
+
+@pytest.fixture(scope="module")
+def bumpy_pair():
+    V, F = bumpy()
+    g = geometry(V, F)
+    return V, F, g, _some_pair(g)
+
+
+def test_pair_is_a_joint_fixed_point(bumpy_pair):
+    V, F, g, (c, p, R) = bumpy_pair
+    s = LocalSearch()
+    assert R == pytest.approx(s.gamma * np.linalg.norm(c - p), rel=1e-9)
+    C = mean_shift(g, np.array([c, p]), R, tol=1e-13, iters=5)
+    assert np.linalg.norm(C[0] - c) < 1e-8 * R
+    assert np.linalg.norm(C[1] - p) < 1e-8 * R
+
+
+def test_pair_follows_rotation_scaling_and_translation(bumpy_pair):
+    V, F, g, (c, p, R) = bumpy_pair
+    rot = Rotation.from_euler("xyz", [0.3, -1.1, 2.0]).as_matrix()
+    s, shift = 3.7, np.array([5.0, -2.0, 11.0])
+
+    def tf(x):
+        return s * (x @ rot.T) + shift
+
+    g2 = geometry(tf(V), F)
+    c2, p2, R2, ok = pair_fixed_point(g2, tf(c)[None] + 0.02 * s, tf(p)[None] - 0.02 * s,
+                                      gamma=1.0, beta=1.0)
+    assert ok[0]
+    assert R2[0] == pytest.approx(s * R, rel=1e-7)
+    assert np.linalg.norm(c2[0] - tf(c)) < 1e-7 * s * R
+
+
+def test_pair_is_untouched_by_a_crop_that_leaves_both_balls_whole(bumpy_pair):
+    V, F, g, (c, p, R) = bumpy_pair
+    # keep only the faces inside a ball that holds both carrier balls with a margin
+    m = 0.5 * (c + p)
+    keep = np.linalg.norm(V - m, axis=1) < 0.5 * np.linalg.norm(c - p) + 1.2 * R
+    faces = keep[F].all(axis=1)
+    assert 0.05 < 1 - faces.mean()  # the crop removes a real part of the mesh
+    used = np.unique(F[faces])
+    remap = np.full(len(V), -1)
+    remap[used] = np.arange(used.size)
+    g2 = geometry(V[used], remap[F[faces]])
+    c2, p2, R2, ok = pair_fixed_point(g2, c[None] + 0.05 * R, p[None] - 0.05 * R, gamma=1.0,
+                                      beta=1.0)
+    assert ok[0]
+    assert abs(R2[0] - R) < 1e-9 * R
+    assert np.linalg.norm(c2[0] - c) < 1e-9 * R
+    # and the carrier itself (vertices, weights, origin, range) is the same
+    a, b = local_carrier(g, c, p, R), local_carrier(g2, c2[0], p2[0], R2[0])
+    assert np.array_equal(V[a.vertices], V[used][b.vertices])
+    assert np.allclose(a.origin, b.origin, atol=1e-9 * R)
+    assert np.allclose(a.rho_range, b.rho_range, rtol=1e-9)
+
+
+def test_find_pairs_recovers_whole_carriers_after_a_plane_cut():
+    # Blind recovery is not complete (see benchmarks/bench_carriers.py for the rates on real
+    # meshes); what must hold is that carriers a cut leaves whole are found again exactly.
+    V, F = bumpy(sub=4)
+    g = geometry(V, F)
+    c, p, R = find_pairs(g)
+    st = pair_stability(g, c, p, R)
+    stable = st >= 0.875
+    assert stable.sum() >= 3
+    V2, F2, vmap = attacks.crop_plane(V, F, 0.3, direction=[0, 0, 1], return_map=True)
+    kept = np.zeros(len(V), bool)
+    kept[vmap] = True
+    g2 = geometry(V2, F2)
+    c2, p2, R2 = find_pairs(g2)
+    whole = found = 0
+    for i in np.flatnonzero(stable):
+        if kept[ball(g, c[i], R[i])].all() and kept[ball(g, p[i], R[i])].all():
+            whole += 1
+            err = np.min(np.linalg.norm(c2 - c[i], axis=1) + np.abs(R2 - R[i]))
+            found += err < 1e-7 * g.diagonal
+    assert whole >= 1
+    assert found >= 1
+
+
+def test_local_carrier_weights_taper_and_origin_is_behind_the_surface():
+    V, F = icosphere(5)
+    g = geometry(V, F)
+    c = mean_shift(g, np.array([[0.0, 0.0, 1.0]]), 0.5, tol=1e-12, iters=2000)[0]
+    car = local_carrier(g, c, c + [0.5, 0, 0], 0.5)
+    d = np.linalg.norm(V[car.vertices] - c, axis=1) / 0.5
+    assert d.max() < 1.0
+    core = d <= 0.7
+    assert np.array_equal(car.movable, core)
+    assert np.all(car.weights[~core] < car.weights[core].max())
+    assert car.axis @ [0, 0, 1] > 0.999          # the mean normal of a polar cap points up
+    assert car.origin[2] < c[2] - 0.49            # o = c − h·R·n̂ with h = 1
+    lo, hi = car.rho_range
+    rho = car.norms(V)
+    assert rho.min() <= lo < hi <= rho.max()
+
+
+def test_global_carrier_is_the_area_centroid():
+    V, F = icosphere(4)
+    g = geometry(V + [1.0, 2.0, 3.0], F)
+    car = global_carrier(g)
+    assert np.allclose(car.origin, [1, 2, 3], atol=1e-3)
+    assert car.capacity == pytest.approx(len(V), rel=0.05)
+
+
+def test_tail_weights_reproduce_tail_mean():
+    rng = np.random.default_rng(0)
+    x, w = rng.normal(size=200), rng.uniform(0.1, 2.0, 200)
+    for q in (0.02, 0.1, 0.5, 1.0):
+        for upper in (False, True):
+            take = tail_weights(x, w, q, upper)
+            assert take.sum() == pytest.approx(q * w.sum())
+            assert tail_mean(x, w, q, upper) == pytest.approx((take * x).sum() / take.sum())
+    assert tail_mean(x, w, 1.0, False) == pytest.approx((w * x).sum() / w.sum())
+    assert tail_mean(x, w, 0.1, True) > tail_mean(x, w, 0.1, False)
