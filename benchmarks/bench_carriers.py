@@ -1,6 +1,6 @@
 """Blind recovery of local carriers after crops (the geometry half of the cropping issue).
 
-    python benchmarks/bench_carriers.py [MESH ...] [--cuts 5] [--seed 0]
+    python benchmarks/bench_carriers.py [MESH ...] [--cuts 5] [--seed 0] [--band 0.10 0.22]
 
 For each mesh (default: the paper's three and bimba, casting, fandisk from ../shared/meshes), the
 embedder's carriers are chosen (:func:`meshmark.carriers.choose_carriers`); then for ``--cuts``
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from meshmark import attacks
-from meshmark.carriers import ball, choose_carriers, find_pairs, geometry
+from meshmark.carriers import LocalSearch, ball, choose_carriers, find_pairs, geometry
 from meshmark.mesh import load_mesh
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
@@ -35,8 +35,13 @@ def main() -> None:
     ap.add_argument("meshes", nargs="*")
     ap.add_argument("--cuts", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--band", type=float, nargs=2, default=(0.10, 0.22),
+                    help="radius band of the chosen carriers, × the diagonal")
     args = ap.parse_args()
     paths = [Path(m) for m in args.meshes] or [SHARED / f"{n}.ply" for n in DEFAULT]
+    lo, hi = args.band
+    # the search must reach radii a crop makes look larger (up to ~1.7× on a 50 % cut)
+    search = LocalSearch(radius_min=0.7 * lo, radius_max=1.7 * hi)
     print(f"{'mesh':16} {'crop':10} {'whole':>6} {'found':>6} {'cuts≥1 whole':>13} "
           f"{'cuts≥1 found':>13} {'readings':>9} {'search s':>9}")
     for path in paths:
@@ -44,9 +49,9 @@ def main() -> None:
         V, F = mesh.vertices, mesh.faces
         g = geometry(V, F)
         t0 = time.perf_counter()
-        c, p, R = find_pairs(g)
+        c, p, R = find_pairs(g, search)
         t_find = time.perf_counter() - t0
-        sel = choose_carriers(g, c, p, R)
+        sel = choose_carriers(g, c, p, R, search, radius_band=(lo, hi))
         c, p, R = c[sel], p[sel], R[sel]
         print(f"{path.stem:16} carriers {len(c)}, R/diag {np.round(np.sort(R / g.diagonal), 3)}, "
               f"search on the whole mesh {t_find:.1f} s", flush=True)
@@ -63,7 +68,7 @@ def main() -> None:
                 kept[vmap] = True
                 g2 = geometry(V2, F2)
                 t0 = time.perf_counter()
-                c2, _, R2 = find_pairs(g2)
+                c2, _, R2 = find_pairs(g2, search)
                 secs.append(time.perf_counter() - t0)
                 readings.append(len(c2))
                 w = f = 0
