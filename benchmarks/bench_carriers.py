@@ -41,7 +41,8 @@ def main() -> None:
     paths = [Path(m) for m in args.meshes] or [SHARED / f"{n}.ply" for n in DEFAULT]
     lo, hi = args.band
     # the search must reach radii a crop makes look larger (up to ~1.7× on a 50 % cut)
-    search = LocalSearch(radius_min=0.7 * lo, radius_max=1.7 * hi)
+    # (rounded, so that the default band searches exactly LocalSearch()'s grid of radii)
+    search = LocalSearch(radius_min=round(0.7 * lo, 9), radius_max=round(1.7 * hi, 9))
     print(f"{'mesh':16} {'crop':10} {'whole':>6} {'found':>6} {'cuts≥1 whole':>13} "
           f"{'cuts≥1 found':>13} {'readings':>9} {'search s':>9}")
     for path in paths:

@@ -53,9 +53,6 @@ from numba import njit
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import check_arrays
 
-KINDS = ("global", "local")
-
-
 # --- per-mesh geometry, computed once ------------------------------------------------------------
 
 
@@ -98,10 +95,9 @@ def vertex_areas_normals(V, F):
     n = V.shape[0]
     fn, fa = face_normals_areas(V, F)
     area = np.bincount(F.ravel(), weights=np.repeat(fa / 3.0, 3), minlength=n)
-    acc = np.zeros((n, 3))
-    vec = fn * fa[:, None]
-    for k in range(3):
-        np.add.at(acc, F[:, k], vec)
+    vec = np.repeat(fn * fa[:, None], 3, axis=0)  # each face's vector area, once per corner
+    corners = F.ravel()
+    acc = np.column_stack([np.bincount(corners, weights=vec[:, k], minlength=n) for k in range(3)])
     length = np.linalg.norm(acc, axis=1)
     normal = np.where(length[:, None] > 0, acc / np.where(length > 0, length, 1.0)[:, None], 0.0)
     return area, normal
@@ -160,6 +156,18 @@ def _taper(s, inner):
     return (1.0 - s) / (1.0 - inner)
 
 
+@njit(cache=True, inline="always")
+def _cell_range(lo, cell, dims, c, R):
+    """Index ranges (inclusive) of the grid cells that the cube around B(c, R) touches."""
+    i0 = max(int(np.floor((c[0] - R - lo[0]) / cell)), 0)
+    i1 = min(int(np.floor((c[0] + R - lo[0]) / cell)), dims[0] - 1)
+    j0 = max(int(np.floor((c[1] - R - lo[1]) / cell)), 0)
+    j1 = min(int(np.floor((c[1] + R - lo[1]) / cell)), dims[1] - 1)
+    k0 = max(int(np.floor((c[2] - R - lo[2]) / cell)), 0)
+    k1 = min(int(np.floor((c[2] + R - lo[2]) / cell)), dims[2] - 1)
+    return i0, i1, j0, j1, k0, k1
+
+
 @njit(cache=True)
 def _ball_moments(V, area, lo, cell, dims, start, order, c, R, inner):
     """Σw, Σw·v of the tapered ball B(c, R) (w = area × taper(|v − c| / R))."""
@@ -167,12 +175,7 @@ def _ball_moments(V, area, lo, cell, dims, start, order, c, R, inner):
     sx = 0.0
     sy = 0.0
     sz = 0.0
-    i0 = max(int(np.floor((c[0] - R - lo[0]) / cell)), 0)
-    i1 = min(int(np.floor((c[0] + R - lo[0]) / cell)), dims[0] - 1)
-    j0 = max(int(np.floor((c[1] - R - lo[1]) / cell)), 0)
-    j1 = min(int(np.floor((c[1] + R - lo[1]) / cell)), dims[1] - 1)
-    k0 = max(int(np.floor((c[2] - R - lo[2]) / cell)), 0)
-    k1 = min(int(np.floor((c[2] + R - lo[2]) / cell)), dims[2] - 1)
+    i0, i1, j0, j1, k0, k1 = _cell_range(lo, cell, dims, c, R)
     R2 = R * R
     for i in range(i0, i1 + 1):
         for j in range(j0, j1 + 1):
@@ -243,12 +246,7 @@ def _ball_jacobian(V, area, lo, cell, dims, start, order, c, R, inner, out_m, Jc
     out_m[2] = sz / sw
     Jc[:, :] = 0.0
     JR[:] = 0.0
-    i0 = max(int(np.floor((c[0] - R - lo[0]) / cell)), 0)
-    i1 = min(int(np.floor((c[0] + R - lo[0]) / cell)), dims[0] - 1)
-    j0 = max(int(np.floor((c[1] - R - lo[1]) / cell)), 0)
-    j1 = min(int(np.floor((c[1] + R - lo[1]) / cell)), dims[1] - 1)
-    k0 = max(int(np.floor((c[2] - R - lo[2]) / cell)), 0)
-    k1 = min(int(np.floor((c[2] + R - lo[2]) / cell)), dims[2] - 1)
+    i0, i1, j0, j1, k0, k1 = _cell_range(lo, cell, dims, c, R)
     slope = -1.0 / (1.0 - inner)
     R2 = R * R
     inner2 = (inner * R) ** 2
@@ -449,26 +447,27 @@ class Carrier:
         return np.linalg.norm(V[self.vertices] - self.origin, axis=1)
 
 
-def tail_mean(x, w, q: float, upper: bool) -> float:
-    """Weighted mean of the lowest (or highest) fraction ``q`` of the weight mass of ``x``."""
-    order = np.argsort(-x if upper else x, kind="stable")
-    xs, ws = x[order], w[order]
-    cum = np.cumsum(ws)
-    target = q * cum[-1]
-    take = np.clip(target - (cum - ws), 0.0, ws)  # partial weight of the element crossing q
-    s = take.sum()
-    return float((xs * take).sum() / s) if s > 0 else float(xs[0])
-
-
 def tail_weights(x, w, q: float, upper: bool) -> np.ndarray:
-    """The weights ``take`` of :func:`tail_mean` (its value is Σ take·x / Σ take), per element."""
+    """Per element, the part of its weight that falls in the lowest (or highest) fraction ``q`` of the
+    weight mass of ``x`` (the element crossing the fraction counts in part)."""
     order = np.argsort(-x if upper else x, kind="stable")
     ws = w[order]
     cum = np.cumsum(ws)
-    take = np.clip(q * cum[-1] - (cum - ws), 0.0, ws)
-    out = np.zeros_like(w)
+    take = np.minimum(ws, np.maximum(q * ws.sum() - (cum - ws), 0.0))
+    out = np.zeros_like(w, dtype=np.float64)
     out[order] = take
     return out
+
+
+def tail_mean(x, w, q: float, upper: bool) -> float:
+    """Weighted mean of the lowest (or highest, ``upper``) fraction ``q`` of the weight mass of ``x``.
+
+    Unlike a quantile, a small change of any weight moves it by a proportionally small amount even
+    where x has gaps (rings of equal norm on regular meshes), and unlike the max it does not jump
+    when a vertex at the extreme changes weight.
+    """
+    take = tail_weights(x, w, q, upper)
+    return float((x * take).sum() / take.sum())
 
 
 def global_carrier(geom: Geometry, range_quantiles=(0.02, 0.9)) -> Carrier:
@@ -601,19 +600,24 @@ def pair_stability(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(),
     """Fraction of jittered restarts (both points moved by ``jitter``·R in random directions) that
     converge back to the same fixed point: a carrier the extractor will find from other starts."""
     rng = np.random.default_rng(seed)
-    out = np.zeros(len(c))
+    m = len(c)
+    if m == 0:
+        return np.zeros(0)
+    # the same draws, in the same order, as one restart set per pair; then one batched solve
+    draws = [(rng.normal(size=(trials, 3)), rng.normal(size=(trials, 3))) for _ in range(m)]
+    u = np.stack([d[0] for d in draws])
+    w = np.stack([d[1] for d in draws])
+    u /= np.linalg.norm(u, axis=2)[..., None]
+    w /= np.linalg.norm(w, axis=2)[..., None]
+    Rm = np.asarray(R)[:, None, None]
+    starts_c = (np.asarray(c)[:, None] + jitter * Rm * u).reshape(-1, 3)
+    starts_p = (np.asarray(p)[:, None] + jitter * search.beta * Rm * w).reshape(-1, 3)
+    c2, _, R2, ok = pair_fixed_point(geom, starts_c, starts_p, gamma=search.gamma, beta=search.beta,
+                                     taper_start=search.taper_start)
     tol = 1e-6 * geom.diagonal
-    for i in range(len(c)):
-        u = rng.normal(size=(trials, 3))
-        u /= np.linalg.norm(u, axis=1)[:, None]
-        w = rng.normal(size=(trials, 3))
-        w /= np.linalg.norm(w, axis=1)[:, None]
-        c2, p2, R2, ok = pair_fixed_point(geom, c[i] + jitter * R[i] * u,
-                                          p[i] + jitter * search.beta * R[i] * w, gamma=search.gamma,
-                                          beta=search.beta, taper_start=search.taper_start)
-        back = ok & (np.linalg.norm(c2 - c[i], axis=1) < tol) & (np.abs(R2 - R[i]) < tol)
-        out[i] = back.mean()
-    return out
+    back = ok & (np.linalg.norm(c2 - np.repeat(c, trials, axis=0), axis=1) < tol) \
+        & (np.abs(R2 - np.repeat(R, trials)) < tol)
+    return back.reshape(m, trials).mean(axis=1)
 
 
 def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(), *,

@@ -62,6 +62,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
+from meshmark.carriers import tail_mean
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
 from meshmark.mesh import check_arrays
@@ -204,21 +205,6 @@ def _centroid(P, w):
     return (P * w[:, None]).sum(0) / total if total > 0 else P.mean(0)
 
 
-def _tail_mean(x, w, q, upper: bool) -> float:
-    """Weighted mean of the top (``upper``) or bottom fraction ``q`` of the weight mass of x.
-
-    Unlike a quantile, a small change of any weight moves it by a proportionally small amount even
-    where x has gaps (rings of equal norm on regular meshes), and unlike the max it does not jump
-    when a vertex at the extreme changes weight.
-    """
-    order = np.argsort(-x if upper else x, kind="stable")
-    xs, ws = x[order], w[order]
-    need = q * ws.sum()
-    cum = np.cumsum(ws)
-    take = np.minimum(ws, np.maximum(need - (cum - ws), 0.0))
-    return float((xs * take).sum() / take.sum())
-
-
 def _norm_range(P, w, centre, params: Params) -> tuple[float, float]:
     """ρ_min, ρ_max of eq. 7–8.
 
@@ -232,8 +218,8 @@ def _norm_range(P, w, centre, params: Params) -> tuple[float, float]:
     lo_q, hi_q = params.range_quantiles
     pos = w > 0
     rho, w = rho[pos], w[pos]
-    a = float(rho.min()) if lo_q <= 0 else _tail_mean(rho, w, lo_q, upper=False)
-    b = float(rho.max()) if hi_q >= 1 else _tail_mean(rho, w, 1.0 - hi_q, upper=True)
+    a = float(rho.min()) if lo_q <= 0 else tail_mean(rho, w, lo_q, upper=False)
+    b = float(rho.max()) if hi_q >= 1 else tail_mean(rho, w, 1.0 - hi_q, upper=True)
     return a, b
 
 
