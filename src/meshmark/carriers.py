@@ -67,6 +67,7 @@ class Geometry:
     normal : (n, 3) unit area-weighted vertex normals (0 where undefined)
     diagonal : bounding-box diagonal of the referenced vertices
     grid : spatial hash of the vertices (see :func:`_build_grid`)
+    vector_area : (n, 3) a third of the adjacent faces' vector areas ``½(b − a)×(c − a)``
     """
 
     V: np.ndarray
@@ -75,6 +76,7 @@ class Geometry:
     normal: np.ndarray
     diagonal: float
     grid: tuple
+    vector_area: np.ndarray | None = None
 
     @property
     def total_area(self) -> float:
@@ -90,8 +92,9 @@ def face_normals_areas(V, F):
     return nrm, 0.5 * dbl
 
 
-def vertex_areas_normals(V, F):
-    """Lumped vertex areas (n,) (eq. 2) and unit area-weighted vertex normals (n, 3)."""
+def vertex_areas_normals(V, F, *, vector: bool = False):
+    """Lumped vertex areas (n,) (eq. 2) and unit area-weighted vertex normals (n, 3); with
+    ``vector`` also the vertex vector areas (n, 3), a third of the adjacent faces' vector areas."""
     n = V.shape[0]
     fn, fa = face_normals_areas(V, F)
     area = np.bincount(F.ravel(), weights=np.repeat(fa / 3.0, 3), minlength=n)
@@ -100,7 +103,7 @@ def vertex_areas_normals(V, F):
     acc = np.column_stack([np.bincount(corners, weights=vec[:, k], minlength=n) for k in range(3)])
     length = np.linalg.norm(acc, axis=1)
     normal = np.where(length[:, None] > 0, acc / np.where(length > 0, length, 1.0)[:, None], 0.0)
-    return area, normal
+    return (area, normal, acc / 3.0) if vector else (area, normal)
 
 
 def geometry(V, F, *, cell: float | None = None) -> Geometry:
@@ -109,7 +112,7 @@ def geometry(V, F, *, cell: float | None = None) -> Geometry:
     ``cell`` is the spatial-hash cell size (default 4 % of the diagonal).
     """
     V, F = check_arrays(V, F)
-    area, normal = vertex_areas_normals(V, F)
+    area, normal, vector_area = vertex_areas_normals(V, F, vector=True)
     used = area > 0
     if not used.any():
         raise MeshmarkError("mesh has zero surface area")
@@ -117,7 +120,7 @@ def geometry(V, F, *, cell: float | None = None) -> Geometry:
     diag = float(np.linalg.norm(P.max(0) - P.min(0)))
     cell = 0.04 * diag if cell is None else float(cell)
     return Geometry(V=V, F=F, area=area, normal=normal, diagonal=diag,
-                    grid=_build_grid(V, area, cell))
+                    grid=_build_grid(V, area, cell), vector_area=vector_area)
 
 
 # --- spatial hash and ball sums (numba) ----------------------------------------------------------
@@ -423,6 +426,7 @@ class Carrier:
     centre : (3,) the mean-shift centre c (the centroid for the global carrier)
     radius : R (inf for the global carrier); partner : (3,) c' (NaN for the global carrier)
     axis : (3,) the mean normal n̂ (0 for the global carrier)
+    taper : (r,) the rim taper in [0, 1] of each vertex (None: all 1, the global carrier)
     """
 
     kind: str
@@ -435,6 +439,7 @@ class Carrier:
     radius: float = float("inf")
     partner: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     axis: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    taper: np.ndarray | None = None
 
     @property
     def capacity(self) -> float:
@@ -495,7 +500,10 @@ def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, d
     a = geom.area[idx]
     w = a * tap
     mean = w.mean() if w.size else 1.0
-    n_sum = (w[:, None] * geom.normal[idx]).sum(0)
+    # the taper-weighted sum of vector areas: over the untapered core it is a boundary integral
+    # (½∮ x × dx), blind to the ripples an embedding adds inside; a sum of unit vertex normals
+    # turned by up to 1e-2 rad under those ripples (measured on the bunny), moving o by R/100.
+    n_sum = (tap[:, None] * geom.vector_area[idx]).sum(0)
     length = float(np.linalg.norm(n_sum))
     axis = n_sum / length if length > 0 else np.zeros(3)
     origin = c - depth * R * axis
@@ -507,7 +515,7 @@ def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, d
         rr = (tail_mean(rho, w, lo, False), tail_mean(rho, w, 1.0 - hi, True))
     return Carrier(kind="local", vertices=idx, weights=w / mean if w.size else w,
                    movable=tap >= 1.0, origin=origin, rho_range=rr, centre=c, radius=float(R),
-                   partner=np.asarray(p, dtype=np.float64), axis=axis)
+                   partner=np.asarray(p, dtype=np.float64), axis=axis, taper=tap)
 
 
 # --- finding local carriers blind ------------------------------------------------------------------

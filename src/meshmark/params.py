@@ -6,7 +6,7 @@ from dataclasses import dataclass, field, fields, replace
 
 from meshmark.errors import MeshmarkError
 
-METHODS = ("salient", "global")
+METHODS = ("salient", "global", "local")
 VARIANTS = ("mean", "variance")
 CENTRES = ("centroid", "seed", "anchor")
 WEIGHTINGS = ("area", "count")
@@ -19,7 +19,8 @@ class Params:
     Attributes
     ----------
     method : "salient" (the paper: salient points → geodesic Voronoi regions, the payload in every
-        region) or "global" (Cho et al. 2007: one region, the whole mesh).
+        region), "global" (Cho et al. 2007: one region, the whole mesh) or "local" (crop-resilient
+        local carriers, :mod:`meshmark.carriers`, embedded jointly by :mod:`meshmark.embedding`).
     n_bits : payload length N, one bit per bin (the paper: 64).
     strength : α of eq. 11: bin means are pushed to ½ ± α.
     variant : "mean" (Cho's method I, the paper's) or "variance" (Cho's method II).
@@ -63,6 +64,12 @@ class Params:
     max_boost : bins that read back wrong (or weakly) are pushed harder in the next pass, up to this
         multiple of ``strength`` (and always below the variant's limit).
     false_positive_rate : detection threshold: chance that an unmarked mesh is detected.
+    local_band : (lo, hi) radii, × the diagonal, of the local carriers the embedder chooses; the
+        extractor searches 0.7·lo … 1.7·hi of the suspect's own diagonal (a crop shrinks it).
+    local_separation : chosen local carriers' centres are at least this × the smaller radius apart.
+        Measured (``python benchmarks/bench_crop.py``, see the README): at 0.5 the carriers overlap
+        so much that one vertex must serve five or more and the joint solve does not converge on
+        most meshes; at 1.2 most carriers read back after 3–5 steps.
     """
 
     method: str = "salient"
@@ -86,6 +93,8 @@ class Params:
     follow_passes: int = 3
     max_boost: float = 2.4
     false_positive_rate: float = 1e-6
+    local_band: tuple[float, float] = (0.10, 0.22)
+    local_separation: float = 1.2
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
@@ -104,6 +113,11 @@ class Params:
             raise MeshmarkError(f"range quantiles must satisfy 0 <= lo < hi <= 1, got {lo}, {hi}")
         if not (1.0 <= self.max_boost) or self.max_boost * self.strength >= top:
             raise MeshmarkError(f"max_boost × strength must stay below {top}")
+        lo, hi = self.local_band
+        if not (0.0 < lo < hi <= 1.0):
+            raise MeshmarkError(f"local carrier band must satisfy 0 < lo < hi <= 1, got {lo}, {hi}")
+        if not self.local_separation >= 0:
+            raise MeshmarkError(f"local separation must be >= 0, not {self.local_separation}")
         if self.n_regions is not None and self.n_regions < 1:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
 
@@ -116,4 +130,5 @@ class Params:
         out["saliency"] = dict(self.saliency)
         out["range_quantiles"] = list(self.range_quantiles)
         out["alternative_counts"] = list(self.alternative_counts)
+        out["local_band"] = list(self.local_band)
         return out

@@ -62,7 +62,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
-from meshmark.carriers import tail_mean
+from meshmark.carriers import choose_carriers, find_pairs, geometry, tail_mean
+from meshmark.detection import read_local, same_carrier, search_for
+from meshmark.embedding import CarrierSpec, embed_local
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
 from meshmark.mesh import check_arrays
@@ -422,6 +424,9 @@ class RegionReport:
     bits_read_back: int       # bins of the final marked mesh that read their embedded bit
     erasures: int             # bins too sparse to carry a bit (neither read nor counted as errors)
     errors: int               # bins read, but not as embedded
+    kind: str = "region"      # "region" (salient / global methods) or "local"
+    centre: tuple | None = None   # local carriers: the mean-shift centre and radius
+    radius: float | None = None
 
 
 @dataclass(frozen=True)
@@ -493,6 +498,8 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     V0, F = check_arrays(V, F)
     bits = _bits_array(payload, params)
     bin_bits = scramble(bits, key)
+    if params.method == "local":
+        return _embed_local(V0, F, bits, bin_bits, params, progress)
     regions = analyse(V0, F, params, progress=progress)
     if not any(r.capacity >= _capacity(params) for r in regions):
         biggest = max((r.vertices.size for r in regions), default=0)
@@ -572,6 +579,9 @@ class RegionBits:
     erased: np.ndarray        # (N,) bool
     margin: np.ndarray        # (N,) float, signed: >0 reads 1, ±1 at the embedding target
     partition: int = 0        # 0: the default salient points; k > 0: an alternative count
+    kind: str = "region"      # "region" or "local"
+    centre: tuple | None = None
+    radius: float | None = None
 
     @property
     def erasures(self) -> int:
@@ -597,7 +607,8 @@ class Extraction:
             "n_regions": len(self.regions),
             "regions": [
                 {"id": r.id, "seed_vertex": r.seed_vertex, "n_vertices": r.n_vertices,
-                 "bits": to_hex(r.bits), "erasures": r.erasures, "partition": r.partition}
+                 "bits": to_hex(r.bits), "erasures": r.erasures, "partition": r.partition,
+                 "kind": r.kind}
                 for r in self.regions
             ],
         }
@@ -618,6 +629,8 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     region read. The consensus is voted by the default partition only.
     """
     V, F = check_arrays(V, F)
+    if params.method == "local":
+        return _extract_local(V, F, key, params, progress)
     parts = analyse_partitions(V, F, params, counts=list(params.alternative_counts),
                                progress=progress)
     if progress:
@@ -657,6 +670,7 @@ class RegionDetection:
     p_value: float            # P(an unmarked region scores at least this), this region alone
     detected: bool
     partition: int = 0
+    kind: str = "region"
 
 
 @dataclass(frozen=True)
@@ -704,13 +718,16 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
             erasures=r.erasures, correlation=corr, p_value=p,
             detected=familywise(p, n_regions) <= params.false_positive_rate, partition=r.partition,
+            kind=r.kind,
         ))
     n1 = int(bits.sum())
     tau = threshold(n1, params.n_bits - n1, n_regions, params.false_positive_rate)
     max_corr = max((r.correlation for r in out), default=0.0)
     fpp = familywise(best_p, n_regions)
     # Regions of different partitions can share a seed (the same place on the mesh): count places.
-    n_det = len({r.seed_vertex for r in out if r.detected})
+    # Local carriers have no seed: each detected one is a place of its own.
+    n_det = len({r.seed_vertex if r.kind != "local" else ("local", r.id)
+                 for r in out if r.detected})
     consensus = extraction.consensus.copy()
     hits = [r for r, d in zip(extraction.regions, out, strict=True) if d.detected]
     if hits:  # vote among the regions that carry the mark, where there are such
@@ -728,6 +745,104 @@ def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Par
                   progress: Progress = None) -> Detection:
     return detect_from(extract_arrays(V, F, key=key, params=params, progress=progress), payload,
                        params)
+
+
+# --- local carriers (method "local") ---------------------------------------------------------------
+
+
+def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
+    """Choose local carriers, embed them jointly, and verify with the blind extractor itself."""
+    geom = geometry(V0, F)
+    search = search_for(params.local_band)
+    if progress:
+        progress("finding local carriers")
+    c, p, R = find_pairs(geom, search)
+    sel = choose_carriers(geom, c, p, R, search, radius_band=params.local_band,
+                          separation=params.local_separation)
+    specs = [CarrierSpec("local", c[i], p[i], float(R[i])) for i in sel]
+    need = _capacity(params)
+    specs = [s for s in specs if _local_capacity(geom, s, search) >= need]
+    if not specs:
+        raise MeshmarkError(
+            f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
+            f"stable carrier of radius {params.local_band[0]:g}-{params.local_band[1]:g} x the "
+            f"diagonal holds {need} vertices ({params.min_bin_count} per bin); try --method global")
+    if progress:
+        progress(f"embedding {len(specs)} local carriers")
+    res = embed_local(V0, F, bin_bits, specs, strength=params.strength,
+                      min_count=params.min_bin_count, variant=params.variant,
+                      gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
+                      range_quantiles=params.range_quantiles)
+    marked = res.V
+    if progress:
+        progress("verifying with the blind extractor")
+    found = read_local(geometry(marked, F), params.n_bits, search,
+                       min_count=params.min_bin_count, variant=params.variant,
+                       strength=params.strength, range_quantiles=params.range_quantiles)
+    tol = 1e-6 * geom.diagonal
+    reports = []
+    for i, spec in enumerate(res.specs):
+        hit = next((f for f in found if same_carrier(f.spec, spec, tol)), None)
+        if hit is None:
+            reports.append(RegionReport(id=i, seed_vertex=-1, n_vertices=0, marked=False,
+                                        bits_read_back=0, erasures=params.n_bits, errors=0,
+                                        kind="local", centre=tuple(map(float, spec.centre)),
+                                        radius=float(spec.radius)))
+            continue
+        r = hit.reading
+        ok = ~r.erased & (r.bits == bin_bits)
+        errors = int((~r.erased & (r.bits != bin_bits)).sum())
+        reports.append(RegionReport(
+            id=i, seed_vertex=-1, n_vertices=hit.n_vertices, marked=errors == 0,
+            bits_read_back=int(ok.sum()), erasures=r.n_erasures, errors=errors, kind="local",
+            centre=tuple(map(float, hit.spec.centre)), radius=float(hit.spec.radius)))
+    if not any(rep.marked for rep in reports):
+        raise MeshmarkError(
+            f"could not mark any local carrier so that the extractor reads it back ({len(specs)} "
+            f"tried); nothing written; try --method global")
+    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
+    report = EmbedReport(
+        method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
+        passes=res.steps, regions=tuple(rep for rep in reports if rep.marked),
+        max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
+    )
+    return marked, report
+
+
+def _local_capacity(geom, spec, search) -> float:
+    from meshmark.carriers import local_carrier
+
+    car = local_carrier(geom, spec.centre, spec.partner, spec.radius,
+                        taper_start=search.taper_start)
+    return car.capacity
+
+
+def _extract_local(V, F, key, params: Params, progress: Progress) -> Extraction:
+    if progress:
+        progress("finding local carriers")
+    found = read_local(geometry(V, F), params.n_bits, search_for(params.local_band),
+                       min_count=params.min_bin_count, variant=params.variant,
+                       strength=params.strength, range_quantiles=params.range_quantiles)
+    _, perm = key_schedule(key, params.n_bits)
+    out = []
+    votes = np.zeros(params.n_bits)
+    seen = np.zeros(params.n_bits, dtype=bool)
+    for f in found:
+        r = f.reading
+        erased = r.erased[perm]
+        bits = np.where(erased, 0, unscramble(r.bits, key)).astype(np.int8)
+        margin = unscramble(r.margin, key, signed=True)
+        clipped = np.where(erased, 0.0, np.clip(margin, -1.0, 1.0))
+        # the consensus listens to carriers that read like marked ones (bins near ±1), not to the
+        # thousands of unmarked fixed points whose bins read noise
+        if (~erased).any() and np.abs(clipped[~erased]).mean() >= 0.8:
+            votes += clipped
+            seen |= ~erased
+        out.append(RegionBits(id=len(out), seed_vertex=-1, n_vertices=f.n_vertices, bits=bits,
+                              erased=erased, margin=margin, kind="local",
+                              centre=tuple(map(float, f.spec.centre)), radius=float(f.spec.radius)))
+    return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
+                      consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
 
 
 # --- Mesh-level API ------------------------------------------------------------------------------

@@ -1,0 +1,94 @@
+"""Does the mark survive cropping? Detection after random plane cuts and ball crops, marked and unmarked.
+
+    python benchmarks/bench_crop.py [MESH ...] [--cuts 20] [--method local] [--strength 0.2]
+                                    [--jobs 2] [--seed 0]
+
+For each mesh (default: bunny_12942v, spot_9511v, elephant_12471v, bimba, casting, fandisk, dragon
+from ../shared/meshes) the mesh is marked with a random payload and key (``--method``), then for
+``--cuts`` random crops of each kind — plane cuts removing 10 / 30 / 50 % of the area, and a ball
+keeping 50 % around a random vertex — ``detect`` runs on the crop of the marked mesh and on the same
+crop of the unmarked mesh. Printed per mesh: the carriers marked, the distortion (Metro RMS and
+Hausdorff distance over the diagonal), embed and detect times; per kind: crops of the marked mesh
+detected, and crops of the unmarked mesh detected (false positives; should be 0). Meshes run in
+``--jobs`` processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
+DEFAULT = ("bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "casting", "fandisk", "dragon")
+KINDS = (("plane", 0.10), ("plane", 0.30), ("plane", 0.50), ("ball", 0.50))
+
+
+def run(path: str, cuts: int, method: str, strength: float | None, seed: int) -> str:
+    from meshmark import attacks
+    from meshmark.errors import MeshmarkError
+    from meshmark.mesh import load_mesh
+    from meshmark.metrics import surface_distances
+    from meshmark.params import Params
+    from meshmark.watermark import detect_arrays, embed_arrays
+
+    name = Path(path).stem
+    mesh = load_mesh(path)
+    V, F = mesh.vertices, mesh.faces
+    params = Params(method=method) if strength is None else Params(method=method, strength=strength)
+    rng = np.random.default_rng(seed)
+    bits = rng.integers(0, 2, 64)
+    key = f"bench-crop-{seed}"
+    t0 = time.perf_counter()
+    try:
+        W, rep = embed_arrays(V, F, bits, key=key, params=params)
+    except MeshmarkError as exc:
+        return f"{name:16} not marked: {exc}\n"
+    t_embed = time.perf_counter() - t0
+    sd = surface_distances(V, F, W, F, n_samples=100_000)
+    t0 = time.perf_counter()
+    whole = detect_arrays(W, F, bits, key=key, params=params)
+    t_detect = time.perf_counter() - t0
+    lines = [f"{name:16} {rep.n_marked_regions} carriers marked, RMS {100 * sd.rms / sd.diagonal:.4f} %,"
+             f" HD {100 * sd.hausdorff / sd.diagonal:.3f} % of the diagonal; embed {t_embed:.1f} s,"
+             f" detect {t_detect:.1f} s ({whole.n_regions} readings, uncut "
+             f"{'detected' if whole.detected else 'NOT detected'})"]
+    for kind, frac in KINDS:
+        hit = fp = 0
+        for k in range(cuts):
+            s = seed + 1000 * k + int(100 * frac)
+            crop = attacks.crop_plane if kind == "plane" else attacks.crop_ball
+            W2, F2 = crop(W, F, frac, seed=s)
+            V2, G2 = crop(V, F, frac, seed=s)
+            hit += detect_arrays(W2, F2, bits, key=key, params=params).detected
+            fp += detect_arrays(V2, G2, bits, key=key, params=params).detected
+        label = f"{kind} {int(frac * 100)}%" + (" kept" if kind == "ball" else " cut")
+        lines.append(f"{name:16}   {label:13} detected {hit:3d}/{cuts:<3d} unmarked detected "
+                     f"{fp}/{cuts}")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("meshes", nargs="*")
+    ap.add_argument("--cuts", type=int, default=20)
+    ap.add_argument("--method", default="local")
+    ap.add_argument("--strength", type=float, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    paths = [str(Path(m)) for m in args.meshes] or [str(SHARED / f"{n}.ply") for n in DEFAULT]
+    print(f"method {args.method}, strength {args.strength or 'default'}, {args.cuts} crops per kind",
+          flush=True)
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        futures = [pool.submit(run, p, args.cuts, args.method, args.strength, args.seed)
+                   for p in paths]
+        for f in futures:
+            print(f.result(), end="", flush=True)
+
+
+if __name__ == "__main__":
+    main()
