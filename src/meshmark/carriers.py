@@ -123,6 +123,32 @@ def geometry(V, F, *, cell: float | None = None) -> Geometry:
                     grid=_build_grid(V, area, cell), vector_area=vector_area)
 
 
+def analysis_surface(V, F, smoothing: float = 1.0) -> np.ndarray:
+    """The surface the local carriers are measured on: one implicit smoothing step ``(I − λQ) S = V``.
+
+    Q is the cotan stiffness (eq. 3): its weights are angles only, so the step is invariant to
+    rotation, scale and translation, and it involves no global quantity (no total area, no λ₂) — a
+    crop changes S only near the cut, decaying ring by ring. Unit mass makes the step length about
+    λ vertex areas, i.e. it smooths at the sampling scale: it removes the vertex-level ripples an
+    embedding adds (Cho's bins are narrower than an edge) and leaves shapes at the carriers' scale
+    (tens of edges) alone. Measured (benchmarks/bench_crop.py and the embedding's convergence, see
+    :mod:`meshmark.embedding`): on the raw positions, the ripples changed the lumped areas and the
+    mean normals enough to move a carrier's origin by 0.1–0.9 of a bin width per embedding step.
+    ``λ = 0`` returns V.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    if smoothing <= 0:
+        return V
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    from meshmark.spectral import cotan_stiffness
+
+    A = (sp.identity(V.shape[0], format="csc") - smoothing * cotan_stiffness(V, F)).tocsc()
+    lu = splu(A)
+    return np.column_stack([lu.solve(np.ascontiguousarray(V[:, k])) for k in range(3)])
+
+
 # --- spatial hash and ball sums (numba) ----------------------------------------------------------
 
 

@@ -45,6 +45,7 @@ from meshmark.carriers import (
     global_carrier,
     local_carrier,
     pair_fixed_point,
+    tail_weights,
 )
 from meshmark.histogram import BinReading, embed_bits, read_bits
 
@@ -131,14 +132,72 @@ def hold_rows(geom: Geometry, c, R: float, taper_start: float):
     return rows, B[rows]
 
 
+def _cross_matrix(a):
+    """(r, 3, 3) matrices [a]× with [a]× y = a × y."""
+    z = np.zeros(a.shape[0])
+    return np.stack([np.stack([z, -a[:, 2], a[:, 1]], 1), np.stack([a[:, 2], z, -a[:, 0]], 1),
+                     np.stack([-a[:, 1], a[:, 0], z], 1)], 1)
+
+
+def axis_rows(geom: Geometry, car: Carrier, taper_start: float):
+    """Linearised turn of a local carrier's axis ``n̂ = N/|N|``, ``N = Σ τ_v A⃗_v`` (the taper-weighted
+    vector area, see :func:`meshmark.carriers.local_carrier`), in the two directions normal to it:
+    ``t_a·δN = Σ_k B_k x_k``. The origin ``c − R n̂`` moves by R·δn̂: measured on spot, an unheld axis
+    moved the origin by 0.1–0.3 of a bin width per step, enough to flip bins. Returns
+    ``(vertices, B (r, 2, 3))``."""
+    V, F = geom.V, geom.F
+    n = V.shape[0]
+    c, R = car.centre, car.radius
+    tau = np.zeros(n)
+    tau[car.vertices] = car.taper
+    touch = np.flatnonzero((tau[F] > 0).any(axis=1))
+    Ft = F[touch]
+    P = V[Ft]
+    tbar = tau[Ft].mean(axis=1)
+    nhat = car.axis
+    t1 = np.cross(nhat, [1.0, 0.0, 0.0] if abs(nhat[0]) < 0.9 else [0.0, 1.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    T = np.stack([t1, np.cross(nhat, t1)])                  # (2, 3)
+    B = np.zeros((n, 2, 3))
+    for k in range(3):
+        # ∂A⃗_f/∂v_k = ½ [v_{k+2} − v_{k+1}]×
+        J = 0.5 * _cross_matrix(P[:, (k + 2) % 3] - P[:, (k + 1) % 3])
+        np.add.at(B, Ft[:, k], tbar[:, None, None] * np.einsum("aj,fjk->fak", T, J))
+    s = np.linalg.norm(V[car.vertices] - c, axis=1) / R
+    band = (s > taper_start) & (s < 1.0)
+    if band.any():
+        bi = car.vertices[band]
+        d = V[bi] - c
+        grad = d / (np.linalg.norm(d, axis=1) * R)[:, None] * (-1.0 / (1.0 - taper_start))
+        B[bi] += (geom.vector_area[bi] @ T.T)[:, :, None] * grad[:, None, :]
+    rows = np.unique(np.concatenate([car.vertices, Ft.ravel()]))
+    return rows, B[rows]
+
+
+def range_rows(V, car: Carrier, range_quantiles):
+    """Linearised motion of the two tail means that are a carrier's norm range (eq. 7–8):
+    ``δρ_lo = Σ take_v u_v·x_v / Σ take`` (likewise ρ_hi), the tail weights held. Returns
+    ``(vertices, B (r, 2, 3))``."""
+    rho = car.norms(V)
+    u = (V[car.vertices] - car.origin) / np.where(rho > 0, rho, 1.0)[:, None]
+    lo, hi = range_quantiles
+    B = np.zeros((rho.size, 2, 3))
+    for a, (q, upper) in enumerate(((lo, False), (1.0 - hi, True))):
+        take = tail_weights(rho, car.weights, q, upper)
+        if take.sum() > 0:
+            B[:, a, :] = (take / take.sum())[:, None] * u
+    return car.vertices, B
+
+
 def solve_step(n, pushes, holds, *, eps: float = 0.02) -> np.ndarray:
     """One linearised joint step (module doc): per-vertex norm demands and ball holds.
 
     ``pushes``: ``(vertices, u (r,3), d (r,), t (r,))`` per carrier — least-squares terms
-    ``t (u·x − d)²``. ``holds``: ``(vertices, B (r,3,3))`` (:func:`hold_rows`), hard rows ``Σ B x = 0``.
+    ``t (u·x − d)²``. ``holds``: ``(vertices, B (r,q,3))`` (:func:`hold_rows`, :func:`axis_rows`,
+    :func:`range_rows`), q hard rows ``Σ B x = 0`` each.
     Minimises ``Σ_v [Σ_j t_j (u_j·x_v − d_j)² + ε|x_v|²]`` subject to the holds, in the dual:
     ``x = M⁻¹(b − Cᵀλ)``, ``(C M⁻¹ Cᵀ) λ = C M⁻¹ b`` — a 3×3 block per vertex and one dense system of
-    three rows per ball. Returns (n, 3).
+    a row per held quantity. Returns (n, 3).
     """
     import scipy.sparse as sp
 
@@ -152,13 +211,14 @@ def solve_step(n, pushes, holds, *, eps: float = 0.02) -> np.ndarray:
     if not holds:
         return x0
     ri, ci, vals = [], [], []
-    for h, (idx, B) in enumerate(holds):
-        for a in range(3):
+    rows = 0
+    for idx, B in holds:
+        for a in range(B.shape[1]):
             for k in range(3):
-                ri.append(np.full(idx.size, 3 * h + a))
+                ri.append(np.full(idx.size, rows + a))
                 ci.append(3 * idx + k)
                 vals.append(B[:, a, k])
-    rows = 3 * len(holds)
+        rows += B.shape[1]
     C = sp.csr_matrix((np.concatenate(vals), (np.concatenate(ri), np.concatenate(ci))),
                       shape=(rows, 3 * n))
     CM = C @ _block_diag(Minv)
@@ -257,6 +317,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 pushes.append((car.vertices, u, d, car.taper))
                 holds.append(hold_rows(geom, s.centre, s.radius, taper_start))
                 holds.append(hold_rows(geom, s.partner, beta * s.radius, taper_start))
+                holds.append(axis_rows(geom, car, taper_start))
+                holds.append(range_rows(V, car, range_quantiles))
             V = V + solve_step(len(V), pushes, holds, eps=eps)
             total_steps += 1
         ok = [w >= accept for w in worst]
