@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from meshmark.carriers import _ball_moments, find_pairs, geometry
+from meshmark.carriers import _ball_moments, analysis_surface, choose_carriers, find_pairs, geometry
 from meshmark.embedding import (
     CarrierSpec,
     embed_local,
@@ -85,28 +85,29 @@ def test_solve_step_holds_every_ball_and_meets_single_demands(mesh_and_pairs):
     assert np.corrcoef(got, d)[0, 1] > 0.9
 
 
-def test_embed_local_reads_back_every_bin_of_every_kept_carrier(mesh_and_pairs):
-    V, F, g, c, p, R = mesh_and_pairs
+def test_embed_local_reads_back_every_bin_of_every_kept_carrier():
+    V, F = bumpy(5, seed=5)
+    g = geometry(analysis_surface(V, F), F)
     D = g.diagonal
-    # two well separated carriers in the usual band
-    chosen = []
-    for i in np.flatnonzero((R > 0.1 * D) & (R < 0.3 * D)):
-        if all(np.linalg.norm(c[i] - c[j]) > 1.2 * min(R[i], R[j]) for j in chosen):
-            chosen.append(i)
-        if len(chosen) == 2:
-            break
-    specs = [CarrierSpec("local", c[i], p[i], R[i]) for i in chosen]
-    bits = np.random.default_rng(2).integers(0, 2, 16)
-    res = embed_local(V, F, bits, specs, strength=0.15, min_count=5)
-    assert res.specs, "no carrier kept"
+    c, p, R = find_pairs(g)
+    sel = choose_carriers(g, c, p, R, radius_band=(0.1, 0.25), separation=1.2)
+    assert len(sel) >= 2
+    specs = [CarrierSpec("local", c[i], p[i], R[i]) for i in sel[:3]]
+    bits = np.random.default_rng(2).integers(0, 2, 32)
+    res = embed_local(V, F, bits, specs, strength=0.1, min_count=5)
+    assert len(res.specs) >= 2, f"kept {len(res.specs)} of {len(specs)}"
     assert res.V.shape == V.shape and not np.shares_memory(res.V, V)
-    g2 = geometry(res.V, F)
+    g2 = geometry(analysis_surface(res.V, F), F)
     for spec in res.specs:
         car, again = measure(g2, spec, **KW)
-        assert np.linalg.norm(again.centre - spec.centre) < 1e-7 * D  # a fixed point of the marked mesh
-        r = read_carrier(res.V, car, 16, min_count=5, variant="mean", strength=0.15)
+        # the spec is a fixed point of the marked mesh: the extractor lands on it
+        assert np.linalg.norm(again.centre - spec.centre) < 1e-7 * D
+        r = read_carrier(res.V, car, 32, min_count=5, variant="mean", strength=0.1)
         signed = np.where(bits == 1, r.margin, -r.margin)[~r.erased]
-        assert (~r.erased).sum() >= 12
+        assert (~r.erased).sum() >= 24
         assert signed.min() >= 0.5
-    # the displacement is small against the mesh: below 1 % of the diagonal everywhere
+    # unmarked, the same carriers read about half their bits wrong
+    car0, _ = measure(g, specs[0], **KW)
+    r0 = read_carrier(V, car0, 32, min_count=5, variant="mean", strength=0.1)
+    assert 4 <= int((r0.bits != bits)[~r0.erased].sum()) <= 28
     assert np.linalg.norm(res.V - V, axis=1).max() < 0.01 * D

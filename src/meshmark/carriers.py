@@ -48,7 +48,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import check_arrays
@@ -237,13 +237,13 @@ def _shift(V, area, lo, cell, dims, start, order, c, R, inner, out):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _mean_shift_many(V, area, lo, cell, dims, start, order, starts, R, inner, iters, tol):
     """Mean-shift fixed points from many starts at one radius; NaN rows where a ball emptied."""
     m = starts.shape[0]
     out = np.empty((m, 3))
-    nxt = np.empty(3)
-    for s in range(m):
+    for s in prange(m):
+        nxt = np.empty(3)
         c = starts[s].copy()
         ok = True
         for _ in range(iters):
@@ -380,7 +380,7 @@ def _pair_newton(V, area, lo, cell, dims, start, order, c0, p0, gamma, beta, inn
     return c, p, gamma * np.sqrt((diff ** 2).sum()), False
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _pair_many(V, area, lo, cell, dims, start, order, ci, cj, gamma, beta, inner, iters, tol, plain):
     """:func:`_pair_newton` from many starting pairs."""
     m = ci.shape[0]
@@ -388,7 +388,7 @@ def _pair_many(V, area, lo, cell, dims, start, order, ci, cj, gamma, beta, inner
     P = np.empty((m, 3))
     Rs = np.empty(m)
     conv = np.zeros(m, dtype=np.bool_)
-    for s in range(m):
+    for s in prange(m):
         c, p, R, ok = _pair_newton(V, area, lo, cell, dims, start, order, ci[s], cj[s], gamma, beta,
                                    inner, iters, tol, plain)
         C[s] = c
@@ -561,6 +561,8 @@ class LocalSearch:
     radius_step: float = 1.25
     start_spacing: float = 0.5
     shell: tuple[float, float] = (0.85, 1.18)
+    plain_iters: int = 20
+    newton_iters: int = 15
 
 
 def _voxel_starts(geom: Geometry, h: float) -> np.ndarray:
@@ -613,15 +615,20 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
         J.append(B[jj])
     if not I or sum(len(x) for x in I) == 0:
         return np.empty((0, 3)), np.empty((0, 3)), np.empty(0)
-    I, J = np.concatenate(I), np.concatenate(J)
-    # a dozen plain shifts bring most starts onto a few tracks; finish the distinct ones only
-    c, p, R, _ = pair_fixed_point(geom, I, J, gamma=s.gamma, beta=s.beta, taper_start=s.taper_start,
+    c, p = np.concatenate(I), np.concatenate(J)
+    # a dozen plain shifts bring some starts onto common tracks; finish the distinct ones only
+    c, p, R, _ = pair_fixed_point(geom, c, p, gamma=s.gamma, beta=s.beta, taper_start=s.taper_start,
                                   iters=12, plain=12, tol=1e-12)
     alive = np.all(np.isfinite(c), axis=1) & np.isfinite(R) & (R > 0)
     key = np.round(np.column_stack([c, p])[alive] / (1e-3 * D)).astype(np.int64)
     _, first = np.unique(key, axis=0, return_index=True)
     c, p = c[alive][np.sort(first)], p[alive][np.sort(first)]
-    c, p, R, ok = pair_fixed_point(geom, c, p, gamma=s.gamma, beta=s.beta, taper_start=s.taper_start)
+    # then the same budget as pair_stability gives its restarts: what the embedder calls stable
+    # is what this search converges to. Measured on bunny_12942v: with 60 Newton steps instead of
+    # 15 the search returns 1091 pairs instead of ~400 and takes twice as long; the extra ones are
+    # slow, mostly unstable fixed points (only a third of them are found again from other starts).
+    c, p, R, ok = pair_fixed_point(geom, c, p, gamma=s.gamma, beta=s.beta, taper_start=s.taper_start,
+                                   plain=s.plain_iters, iters=s.plain_iters + s.newton_iters)
     c, p, R = c[ok], p[ok], R[ok]
     key = np.round(np.column_stack([c, p]) / (1e-7 * D)).astype(np.int64)
     _, first = np.unique(key, axis=0, return_index=True)
@@ -647,7 +654,8 @@ def pair_stability(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(),
     starts_c = (np.asarray(c)[:, None] + jitter * Rm * u).reshape(-1, 3)
     starts_p = (np.asarray(p)[:, None] + jitter * search.beta * Rm * w).reshape(-1, 3)
     c2, _, R2, ok = pair_fixed_point(geom, starts_c, starts_p, gamma=search.gamma, beta=search.beta,
-                                     taper_start=search.taper_start)
+                                     taper_start=search.taper_start, plain=search.plain_iters,
+                                     iters=search.plain_iters + search.newton_iters)
     tol = 1e-6 * geom.diagonal
     back = ok & (np.linalg.norm(c2 - np.repeat(c, trials, axis=0), axis=1) < tol) \
         & (np.abs(R2 - np.repeat(R, trials)) < tol)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meshmark.carriers import Geometry, LocalSearch, find_pairs, local_carrier
+from meshmark.carriers import LocalSearch, analysis_surface, find_pairs, geometry, local_carrier
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.histogram import BinReading
 
@@ -37,10 +37,12 @@ class LocalReading:
     reading: BinReading
 
 
-def read_local(geom: Geometry, n_bits: int, search: LocalSearch, *, min_count: float,
-               variant: str = "mean", strength: float = 0.1,
-               range_quantiles=(0.02, 0.9)) -> list[LocalReading]:
-    """Every local carrier of the mesh (blind search) and its bins."""
+def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
+               variant: str = "mean", strength: float = 0.1, range_quantiles=(0.02, 0.9),
+               smoothing: float = 1.0) -> list[LocalReading]:
+    """Every local carrier of the mesh (blind search on its analysis surface,
+    :func:`meshmark.carriers.analysis_surface`) and its bins, read on the real positions V."""
+    geom = geometry(analysis_surface(V, F, smoothing), F)
     c, p, R = find_pairs(geom, search)
     out = []
     for i in range(len(R)):
@@ -49,7 +51,7 @@ def read_local(geom: Geometry, n_bits: int, search: LocalSearch, *, min_count: f
         lo, hi = car.rho_range
         if car.vertices.size < 2 or not hi > lo:
             continue
-        r = read_carrier(geom.V, car, n_bits, min_count=min_count, variant=variant,
+        r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
                          strength=strength)
         out.append(LocalReading(CarrierSpec("local", c[i], p[i], float(R[i])),
                                 int(car.vertices.size), r))

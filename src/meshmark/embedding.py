@@ -40,6 +40,7 @@ import numpy as np
 from meshmark.carriers import (
     Carrier,
     Geometry,
+    analysis_surface,
     ball,
     geometry,
     global_carrier,
@@ -268,8 +269,9 @@ def _signed_margins(reading: BinReading, bin_bits) -> np.ndarray:
 
 def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, variant: str = "mean",
                 gamma: float = 1.0, beta: float = 1.0, taper_start: float = 0.7,
-                range_quantiles=(0.02, 0.9), max_steps: int = 8, accept: float = 0.5,
-                rounds: int = 3, eps: float = 0.02) -> LocalEmbedding:
+                range_quantiles=(0.02, 0.9), smoothing: float = 1.0, max_steps: int = 10,
+                accept: float = 0.5, rounds: int = 3, eps: float = 0.02,
+                holds: bool = False) -> LocalEmbedding:
     """Write ``bin_bits`` into every local carrier of ``specs`` jointly (module doc).
 
     Steps: measure every carrier on the current positions (pair fixed point re-solved), stop when
@@ -293,7 +295,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
         V = V0.copy()
         cur = list(active)
         for step in range(max_steps + 1):
-            geom = geometry(V, F)
+            geom = geometry(analysis_surface(V, F, smoothing), F)
             cars, readings, worst = [], [], []
             for i, s in enumerate(cur):
                 car, cur[i] = measure(geom, s, **kw)
@@ -309,17 +311,17 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 worst.append(float(sm.min()) if sm.size else -np.inf)
             if min(worst) >= 0.95 or step == max_steps:
                 break
-            pushes, holds = [], []
+            pushes, rows = [], []
             for car, s, w in zip(cars, cur, worst, strict=True):
                 if car is None or not np.isfinite(w):
                     continue
                 d, u = push(V, car, bin_bits, strength, min_count=0.6 * min_count, variant=variant)
                 pushes.append((car.vertices, u, d, car.taper))
-                holds.append(hold_rows(geom, s.centre, s.radius, taper_start))
-                holds.append(hold_rows(geom, s.partner, beta * s.radius, taper_start))
-                holds.append(axis_rows(geom, car, taper_start))
-                holds.append(range_rows(V, car, range_quantiles))
-            V = V + solve_step(len(V), pushes, holds, eps=eps)
+                if holds:
+                    rows += [hold_rows(geom, s.centre, s.radius, taper_start),
+                             hold_rows(geom, s.partner, beta * s.radius, taper_start),
+                             axis_rows(geom, car, taper_start), range_rows(V, car, range_quantiles)]
+            V = V + solve_step(len(V), pushes, rows, eps=eps)
             total_steps += 1
         ok = [w >= accept for w in worst]
         result = LocalEmbedding(

@@ -10,6 +10,10 @@ METHODS = ("salient", "global", "local")
 VARIANTS = ("mean", "variance")
 CENTRES = ("centroid", "seed", "anchor")
 WEIGHTINGS = ("area", "count")
+#: α of eq. 11 when none is given. The local method's joint embedding converges reliably at 0.1 and
+#: not at 0.2 (measured on spot_9511v: the pair fixed points drift 3× more per step and the vertex
+#: displacement RMS triples, 0.039 % → 0.11 % of the diagonal); the others keep the paper's 0.2.
+DEFAULT_STRENGTH = {"salient": 0.2, "global": 0.2, "local": 0.1}
 
 
 @dataclass(frozen=True)
@@ -22,7 +26,8 @@ class Params:
         region), "global" (Cho et al. 2007: one region, the whole mesh) or "local" (crop-resilient
         local carriers, :mod:`meshmark.carriers`, embedded jointly by :mod:`meshmark.embedding`).
     n_bits : payload length N, one bit per bin (the paper: 64).
-    strength : α of eq. 11: bin means are pushed to ½ ± α.
+    strength : α of eq. 11: bin means are pushed to ½ ± α; None: the method's default
+        (:data:`DEFAULT_STRENGTH`).
     variant : "mean" (Cho's method I, the paper's) or "variance" (Cho's method II).
     min_bin_count : bins with fewer vertices are erasures; a region needs ``n_bits * min_bin_count``
         vertices to be marked at all.
@@ -70,11 +75,13 @@ class Params:
         Measured (``python benchmarks/bench_crop.py``, see the README): at 0.5 the carriers overlap
         so much that one vertex must serve five or more and the joint solve does not converge on
         most meshes; at 1.2 most carriers read back after 3–5 steps.
+    local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
+        found and measured (:func:`meshmark.carriers.analysis_surface`); bins are read on V.
     """
 
     method: str = "salient"
     n_bits: int = 64
-    strength: float = 0.2
+    strength: float | None = None
     variant: str = "mean"
     min_bin_count: int = 5
     n_regions: int | None = None
@@ -95,6 +102,7 @@ class Params:
     false_positive_rate: float = 1e-6
     local_band: tuple[float, float] = (0.10, 0.22)
     local_separation: float = 1.2
+    local_smoothing: float = 1.0
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
@@ -102,6 +110,8 @@ class Params:
             if getattr(self, name) not in allowed:
                 raise MeshmarkError(f"{name} must be one of {', '.join(allowed)}, "
                                     f"not {getattr(self, name)!r}")
+        if self.strength is None:
+            object.__setattr__(self, "strength", DEFAULT_STRENGTH[self.method])
         if not (isinstance(self.n_bits, int) and 1 <= self.n_bits <= 4096):
             raise MeshmarkError(f"bit count must be an integer in 1..4096, not {self.n_bits!r}")
         top = 0.5 if self.variant == "mean" else 1.0
@@ -116,6 +126,8 @@ class Params:
         lo, hi = self.local_band
         if not (0.0 < lo < hi <= 1.0):
             raise MeshmarkError(f"local carrier band must satisfy 0 < lo < hi <= 1, got {lo}, {hi}")
+        if not self.local_smoothing >= 0:
+            raise MeshmarkError(f"local smoothing must be >= 0, not {self.local_smoothing}")
         if not self.local_separation >= 0:
             raise MeshmarkError(f"local separation must be >= 0, not {self.local_separation}")
         if self.n_regions is not None and self.n_regions < 1:

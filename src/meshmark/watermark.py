@@ -62,7 +62,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
-from meshmark.carriers import choose_carriers, find_pairs, geometry, tail_mean
+from meshmark.carriers import analysis_surface, choose_carriers, find_pairs, geometry, tail_mean
 from meshmark.detection import read_local, same_carrier, search_for
 from meshmark.embedding import CarrierSpec, embed_local
 from meshmark.errors import MeshmarkError
@@ -752,7 +752,7 @@ def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Par
 
 def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
     """Choose local carriers, embed them jointly, and verify with the blind extractor itself."""
-    geom = geometry(V0, F)
+    geom = geometry(analysis_surface(V0, F, params.local_smoothing), F)
     search = search_for(params.local_band)
     if progress:
         progress("finding local carriers")
@@ -772,13 +772,13 @@ def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
     res = embed_local(V0, F, bin_bits, specs, strength=params.strength,
                       min_count=params.min_bin_count, variant=params.variant,
                       gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
-                      range_quantiles=params.range_quantiles)
+                      range_quantiles=params.range_quantiles, smoothing=params.local_smoothing)
     marked = res.V
     if progress:
         progress("verifying with the blind extractor")
-    found = read_local(geometry(marked, F), params.n_bits, search,
-                       min_count=params.min_bin_count, variant=params.variant,
-                       strength=params.strength, range_quantiles=params.range_quantiles)
+    found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
+                       variant=params.variant, strength=params.strength,
+                       range_quantiles=params.range_quantiles, smoothing=params.local_smoothing)
     tol = 1e-6 * geom.diagonal
     reports = []
     for i, spec in enumerate(res.specs):
@@ -820,9 +820,10 @@ def _local_capacity(geom, spec, search) -> float:
 def _extract_local(V, F, key, params: Params, progress: Progress) -> Extraction:
     if progress:
         progress("finding local carriers")
-    found = read_local(geometry(V, F), params.n_bits, search_for(params.local_band),
+    found = read_local(V, F, params.n_bits, search_for(params.local_band),
                        min_count=params.min_bin_count, variant=params.variant,
-                       strength=params.strength, range_quantiles=params.range_quantiles)
+                       strength=params.strength, range_quantiles=params.range_quantiles,
+                       smoothing=params.local_smoothing)
     _, perm = key_schedule(key, params.n_bits)
     out = []
     votes = np.zeros(params.n_bits)
