@@ -1,7 +1,7 @@
 """Does the mark survive cropping? Detection after random plane cuts and ball crops, marked and unmarked.
 
-    python benchmarks/bench_crop.py [MESH ...] [--cuts 20] [--method local] [--strength 0.2]
-                                    [--jobs 2] [--seed 0]
+    python benchmarks/bench_crop.py [MESH ...] [--cuts 20] [--method local] [--strength A]
+                                    [--jobs 2] [--seed 0] [--set FIELD=VALUE ...]
 
 For each mesh (default: bunny_12942v, spot_9511v, elephant_12471v, bimba, casting, fandisk, dragon
 from ../shared/meshes) the mesh is marked with a random payload and key (``--method``), then for
@@ -27,7 +27,8 @@ DEFAULT = ("bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "casting", 
 KINDS = (("plane", 0.10), ("plane", 0.30), ("plane", 0.50), ("ball", 0.50))
 
 
-def run(path: str, cuts: int, method: str, strength: float | None, seed: int) -> str:
+def run(path: str, cuts: int, method: str, strength: float | None, seed: int,
+        extra: dict | None = None) -> str:
     from meshmark import attacks
     from meshmark.errors import MeshmarkError
     from meshmark.mesh import load_mesh
@@ -38,7 +39,7 @@ def run(path: str, cuts: int, method: str, strength: float | None, seed: int) ->
     name = Path(path).stem
     mesh = load_mesh(path)
     V, F = mesh.vertices, mesh.faces
-    params = Params(method=method) if strength is None else Params(method=method, strength=strength)
+    params = Params(method=method, strength=strength, **(extra or {}))
     rng = np.random.default_rng(seed)
     bits = rng.integers(0, 2, 64)
     key = f"bench-crop-{seed}"
@@ -79,12 +80,18 @@ def main() -> None:
     ap.add_argument("--strength", type=float, default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a Params field, e.g. local_separation=0.8 or local_band=0.08,0.2")
     args = ap.parse_args()
+    extra = {}
+    for item in args.set:
+        k, v = item.split("=", 1)
+        extra[k] = tuple(float(x) for x in v.split(",")) if "," in v else float(v)
     paths = [str(Path(m)) for m in args.meshes] or [str(SHARED / f"{n}.ply") for n in DEFAULT]
-    print(f"method {args.method}, strength {args.strength or 'default'}, {args.cuts} crops per kind",
-          flush=True)
+    print(f"method {args.method}, strength {args.strength or 'default'}, {args.cuts} crops per kind"
+          f"{', ' + ', '.join(args.set) if args.set else ''}", flush=True)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(run, p, args.cuts, args.method, args.strength, args.seed)
+        futures = [pool.submit(run, p, args.cuts, args.method, args.strength, args.seed, extra)
                    for p in paths]
         for f in futures:
             print(f.result(), end="", flush=True)

@@ -396,7 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="bench-out", help="output directory (default bench-out)")
     p.add_argument("--quick", action="store_true", help="two strengths per attack family, fewer samples")
     p.add_argument("--seed", type=int, default=0, help="payload and attack seed")
-    p.add_argument("--strength", type=float, default=None, help="alpha of eq. 11 (default 0.2; 0.1 for --method local)")
+    p.add_argument("--strength", type=float, default=None,
+                   help="alpha of eq. 11 (default 0.2; 0.1 for --method local)")
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
     p.set_defaults(func=_cmd_bench)
 
@@ -404,7 +405,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", metavar="IN")
     p.add_argument("output", metavar="OUT")
     _add_mark_options(p, payload=True)
-    p.add_argument("--strength", type=float, default=None, help="alpha of eq. 11 (default 0.2; 0.1 for --method local)")
+    p.add_argument("--strength", type=float, default=None,
+                   help="alpha of eq. 11 (default 0.2; 0.1 for --method local)")
     p.add_argument("--report", metavar="REPORT.json", help="write an embedding report")
     p.set_defaults(func=_cmd_embed)
 
