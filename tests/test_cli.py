@@ -143,8 +143,10 @@ def test_bench_writes_tables_and_plots(tmp_path):
     assert "Table I" in md and "Table II" in md and "Table III" in md
     saved = json.loads((tmp_path / "results.json").read_text())
     run = saved["meshes"][0]
-    assert set(run["methods"]) == {"salient", "global"}
-    for entry in run["methods"].values():
+    assert set(run["methods"]) == {"salient", "global", "local"}
+    # 1.8k vertices: too few for local carriers of 64 bits, which the bench records and skips
+    assert "too small" in run["methods"]["local"]["not_marked"]
+    for entry in (run["methods"]["salient"], run["methods"]["global"]):
         assert entry["table"]["none"]["max_correlation"] == pytest.approx(1.0)
         assert entry["table"]["none"]["detected"]
         assert len(entry["grid"]) >= 10

@@ -1,7 +1,8 @@
 """The evaluation bench: the paper's Tables I–III and the watermarking benchmark grid, one command.
 
 ``meshmark bench [MESH …] [--out DIR] [--quick]`` embeds a random 64-bit payload into each mesh with
-both methods (``salient``, the paper's; ``global``, Cho et al. 2007), attacks the marked mesh, runs blind
+every method (``salient``, the paper's; ``global``, Cho et al. 2007; ``local``, crop-resilient local
+carriers), attacks the marked mesh, runs blind
 extraction and writes ``results.json``, ``RESULTS.md`` and PNG plots into DIR.
 
 Settings the paper does not give, stated here and in RESULTS.md:
@@ -33,6 +34,7 @@ from meshmark import attacks
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import atomic_write, load_mesh
 from meshmark.metrics import bit_error_rate, surface_distances
+from meshmark.params import METHODS as ALL_METHODS
 from meshmark.params import Params
 from meshmark.payload import to_hex
 from meshmark.watermark import analyse, detect_from, embed_arrays, extract_arrays
@@ -62,7 +64,7 @@ PAPER_TABLE_III = {
 CROP_PLANES = 5
 
 TABLE_ATTACKS = ("none", "rst", "smoothing", "noise", "simplification", "cropping")
-METHODS = ("salient", "global")
+METHODS = ALL_METHODS  # every method of meshmark.params, the local one included
 
 
 @dataclass(frozen=True)
@@ -129,7 +131,8 @@ def _score(V, F, payload, params: Params) -> dict:
 
 def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None,
                base: Params | None = None) -> dict:
-    """Everything the bench measures on one mesh, both methods."""
+    """Everything the bench measures on one mesh, every method (a method that cannot mark the
+    mesh is recorded as ``{"not_marked": reason}``)."""
     mesh = load_mesh(path)
     V0, F0 = mesh.vertices, mesh.faces
     rng = np.random.default_rng(seed)
@@ -140,7 +143,11 @@ def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None,
     for method in METHODS:
         params = (base or Params()).replace(method=method)
         t0 = time.perf_counter()
-        V1, report = embed_arrays(V0, F0, payload, params=params)
+        try:
+            V1, report = embed_arrays(V0, F0, payload, params=params)
+        except MeshmarkError as exc:  # e.g. a mesh too small for local carriers: say so, go on
+            result["methods"][method] = {"not_marked": str(exc)}
+            continue
         t_embed = time.perf_counter() - t0
         dist = surface_distances(V0, F0, V1, F0, n_samples=n_samples, seed=seed)
         entry = {
@@ -181,6 +188,11 @@ def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None,
 # --- output -----------------------------------------------------------------------------------------
 
 
+def _marked(run: dict):
+    """(method, entry) for the methods that could mark this mesh."""
+    return [(m, e) for m, e in run["methods"].items() if "not_marked" not in e]
+
+
 def _fmt(x, nd=2):
     return "–" if x is None else (f"{x:.{nd}f}" if isinstance(x, float) else str(x))
 
@@ -194,7 +206,7 @@ def _correlation_cell(s: dict, pn: str | None, method: str, attack: str) -> str:
     cell = f"{s['max_correlation']:.2f}"
     if "cuts" in s:
         cell += f" [{s['detected_cuts']}/{s['cuts']} cuts detected]"
-    if pn:
+    if pn and method != "local":  # the paper has no local carriers to compare with
         p = PAPER_TABLE_II[pn][attack][0 if method == "salient" else 1]
         cell += f" (paper {_fmt(p) if p is not None else 'no'})"
     return cell
@@ -215,7 +227,7 @@ def _attack_table(runs: list[dict], cell) -> list[str]:
              "|---|---|" + "---:|" * len(TABLE_ATTACKS)]
     for run in runs:
         pn = _paper_name(run["name"])
-        for method, e in run["methods"].items():
+        for method, e in _marked(run):
             cells = [cell(e["table"][a], pn, method, a) for a in TABLE_ATTACKS]
             lines.append(f"| {run['name']} | {method} | " + " | ".join(cells) + " |")
     return lines
@@ -238,6 +250,9 @@ def render_markdown(results: dict) -> str:
         "key. A region is *detected* when its correlation is significant at a whole-mesh false-positive "
         "rate of 1e-6. Paper values are printed beside ours as `paper`.",
         "",
+        *[f"Not marked: {run['name']} with `{m}` — {e['not_marked']}" for run in runs
+          for m, e in run["methods"].items() if "not_marked" in e],
+        "",
         "## Table I — distortion (Hausdorff distance, Metro-style sampling)",
         "",
         "| mesh | method | HD | HD / diagonal | HD ×1e-3 paper (ours, Cho) | max displacement / diag |",
@@ -245,8 +260,9 @@ def render_markdown(results: dict) -> str:
     ]
     for run in runs:
         pn = _paper_name(run["name"])
-        for method, e in run["methods"].items():
-            paper = PAPER_TABLE_I.get(pn, (None, None))[0 if method == "salient" else 1] if pn else None
+        for method, e in _marked(run):
+            paper = (PAPER_TABLE_I.get(pn, (None, None))[0 if method == "salient" else 1]
+                     if pn and method != "local" else None)
             lines.append(f"| {run['name']} | {method} | {e['hausdorff']:.3g} | "
                          f"{100 * e['hausdorff_relative']:.3f} % | {_fmt(paper)} | "
                          f"{100 * e['max_displacement_relative']:.3f} % |")
@@ -258,7 +274,7 @@ def render_markdown(results: dict) -> str:
     lines += ["| mesh | method | attack | strength | max corr | detected regions | BER (consensus) |",
               "|---|---|---|---:|---:|---:|---:|"]
     for run in runs:
-        for method, e in run["methods"].items():
+        for method, e in _marked(run):
             for g in e["grid"]:
                 lines.append(f"| {run['name']} | {method} | {g['family']} | {g['strength']} | "
                              f"{g['max_correlation']:.2f} | {g['n_detected_regions']}/{g['n_regions']} | "
@@ -266,7 +282,7 @@ def render_markdown(results: dict) -> str:
     lines += ["", "## Timing", "", "| mesh | vertices | method | embed (s) | extract, no attack (s) |",
               "|---|---:|---|---:|---:|"]
     for run in runs:
-        for method, e in run["methods"].items():
+        for method, e in _marked(run):
             lines.append(f"| {run['name']} | {run['n_vertices']} | {method} | {e['embed_seconds']:.2f} | "
                          f"{e['table']['none']['seconds']:.2f} |")
     lines += ["", "## Plots", ""]
@@ -283,12 +299,12 @@ def _plots(results: dict, out: Path) -> list[str]:
     import matplotlib.pyplot as plt
 
     names = []
-    families = sorted({g["family"] for r in results["meshes"] for e in r["methods"].values()
+    families = sorted({g["family"] for r in results["meshes"] for _, e in _marked(r)
                        for g in e["grid"]})
     fig, axes = plt.subplots(2, (len(families) + 1) // 2, figsize=(4 * ((len(families) + 1) // 2), 7))
     for ax, fam in zip(np.ravel(axes), families, strict=False):
         for run in results["meshes"]:
-            for method, e in run["methods"].items():
+            for method, e in _marked(run):
                 pts = [g for g in e["grid"] if g["family"] == fam]
                 xs = list(range(len(pts))) if isinstance(pts[0]["strength"], str) else \
                     [g["strength"] for g in pts]

@@ -582,6 +582,9 @@ def _dedupe_points(C: np.ndarray, tol: float) -> np.ndarray:
     return C[np.sort(first)]
 
 
+START_DEDUPE = 0.2
+
+
 def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
     """Every local-carrier geometry the extractor can read on this mesh: converged joint fixed points
     ``(c, c', R)`` of :func:`pair_fixed_point`, distinct.
@@ -611,8 +614,13 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
             continue
         d = np.linalg.norm(A[:, None] - B[None], axis=2)
         ii, jj = np.nonzero((d > s.shell[0] * r / s.gamma) & (d < s.shell[1] * r / s.gamma))
-        I.append(A[ii])
-        J.append(B[jj])
+        # one start per cell of START_DEDUPE·r in both points: a stable carrier's basin is wider
+        # (pair_stability restarts it from 0.3 R away), so nearby starts only repeat its track
+        key = np.round(np.column_stack([A[ii], B[jj]]) / (START_DEDUPE * r)).astype(np.int64)
+        _, first = np.unique(key, axis=0, return_index=True)
+        first = np.sort(first)
+        I.append(A[ii][first])
+        J.append(B[jj][first])
     if not I or sum(len(x) for x in I) == 0:
         return np.empty((0, 3)), np.empty((0, 3)), np.empty(0)
     c, p = np.concatenate(I), np.concatenate(J)

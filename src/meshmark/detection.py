@@ -39,9 +39,15 @@ class LocalReading:
 
 def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
                variant: str = "mean", strength: float = 0.1, range_quantiles=(0.02, 0.9),
-               smoothing: float = 1.0) -> list[LocalReading]:
+               smoothing: float = 1.0, min_capacity: float = 0.0) -> list[LocalReading]:
     """Every local carrier of the mesh (blind search on its analysis surface,
-    :func:`meshmark.carriers.analysis_surface`) and its bins, read on the real positions V."""
+    :func:`meshmark.carriers.analysis_surface`) and its bins, read on the real positions V.
+
+    Carriers whose effective vertex count is below ``min_capacity`` are not read at all: the
+    embedder never marks them (it needs ``n_bits × min_bin_count``), and each reading costs
+    correlation in the false-positive correction. Measured on a 10k-vertex bumpy sphere: 1534
+    fixed points, of which 850 can hold 32 bits.
+    """
     geom = geometry(analysis_surface(V, F, smoothing), F)
     c, p, R = find_pairs(geom, search)
     out = []
@@ -49,7 +55,7 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
         car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
                             range_quantiles=range_quantiles)
         lo, hi = car.rho_range
-        if car.vertices.size < 2 or not hi > lo:
+        if car.vertices.size < 2 or not hi > lo or car.capacity < min_capacity:
             continue
         r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
                          strength=strength)

@@ -134,7 +134,11 @@ class Params:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
 
     def replace(self, **changes) -> Params:
-        """A copy with some fields changed (validated)."""
+        """A copy with some fields changed (validated). Changing the method without giving a
+        strength keeps a strength set by the user and moves a default one to the new method's."""
+        if ("method" in changes and "strength" not in changes
+                and self.strength == DEFAULT_STRENGTH[self.method]):
+            changes["strength"] = None
         return replace(self, **changes)
 
     def to_dict(self) -> dict:

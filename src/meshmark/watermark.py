@@ -761,7 +761,8 @@ def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
                           separation=params.local_separation)
     specs = [CarrierSpec("local", c[i], p[i], float(R[i])) for i in sel]
     need = _capacity(params)
-    specs = [s for s in specs if _local_capacity(geom, s, search) >= need]
+    # a margin over what the extractor requires (need): the capacity moves a little with the mark
+    specs = [s for s in specs if _local_capacity(geom, s, search) >= 1.1 * need]
     if not specs:
         raise MeshmarkError(
             f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
@@ -778,7 +779,8 @@ def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
         progress("verifying with the blind extractor")
     found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
                        variant=params.variant, strength=params.strength,
-                       range_quantiles=params.range_quantiles, smoothing=params.local_smoothing)
+                       range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
+                       min_capacity=need)
     tol = 1e-6 * geom.diagonal
     reports = []
     for i, spec in enumerate(res.specs):
@@ -823,25 +825,31 @@ def _extract_local(V, F, key, params: Params, progress: Progress) -> Extraction:
     found = read_local(V, F, params.n_bits, search_for(params.local_band),
                        min_count=params.min_bin_count, variant=params.variant,
                        strength=params.strength, range_quantiles=params.range_quantiles,
-                       smoothing=params.local_smoothing)
+                       smoothing=params.local_smoothing, min_capacity=_capacity(params))
     _, perm = key_schedule(key, params.n_bits)
-    out = []
-    votes = np.zeros(params.n_bits)
-    seen = np.zeros(params.n_bits, dtype=bool)
+    out, energy = [], []
     for f in found:
         r = f.reading
         erased = r.erased[perm]
         bits = np.where(erased, 0, unscramble(r.bits, key)).astype(np.int8)
         margin = unscramble(r.margin, key, signed=True)
-        clipped = np.where(erased, 0.0, np.clip(margin, -1.0, 1.0))
-        # the consensus listens to carriers that read like marked ones (bins near ±1), not to the
-        # thousands of unmarked fixed points whose bins read noise
-        if (~erased).any() and np.abs(clipped[~erased]).mean() >= 0.8:
-            votes += clipped
-            seen |= ~erased
         out.append(RegionBits(id=len(out), seed_vertex=-1, n_vertices=f.n_vertices, bits=bits,
                               erased=erased, margin=margin, kind="local",
                               centre=tuple(map(float, f.spec.centre)), radius=float(f.spec.radius)))
+        # mark energy: the share of read bins at ≥ 0.9 of the target margin. The embedding puts
+        # every bin there; unmarked carriers, measured on a 10k-vertex bumpy sphere (32 bits, 850
+        # carriers), reach at most 0.86.
+        energy.append(float((np.abs(margin[~erased]) >= 0.9).mean()) if (~erased).any() else 0.0)
+    # The consensus (payload unknown) is voted by the carriers that read like marked ones — or the
+    # single most marked-looking one — not by the hundreds of unmarked ones, whose bins read noise.
+    votes = np.zeros(params.n_bits)
+    seen = np.zeros(params.n_bits, dtype=bool)
+    if out:
+        energy = np.asarray(energy)
+        voters = np.flatnonzero(energy >= 0.95)
+        for i in voters if voters.size else [int(np.argmax(energy))]:
+            votes += np.where(out[i].erased, 0.0, np.clip(out[i].margin, -1.0, 1.0))
+            seen |= ~out[i].erased
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
                       consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
 

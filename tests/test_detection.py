@@ -1,0 +1,111 @@
+"""Tests of the local method end to end: blind reading (meshmark.detection) through the watermark front."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from meshmark import attacks
+from meshmark.carriers import analysis_surface, ball, geometry
+from meshmark.detection import read_local, search_for
+from meshmark.errors import MeshmarkError
+from meshmark.params import Params
+from meshmark.watermark import detect_arrays, embed_arrays, extract_arrays
+
+PARAMS = Params(method="local", n_bits=32, local_band=(0.1, 0.25))
+KEY = "test-key"
+
+
+def bumpy(sub=5, seed=5, n=12):
+    m = trimesh.creation.icosphere(subdivisions=sub)
+    V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+    rng = np.random.default_rng(seed)
+    dirs = rng.normal(size=(n, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    amp = rng.uniform(0.15, 0.35, n)
+    r = 1 + sum(a * np.exp(-np.sum((V - d) ** 2, 1) / (2 * 0.2**2)) for a, d in zip(amp, dirs,
+                                                                                    strict=True))
+    return V * r[:, None], F
+
+
+@pytest.fixture(scope="module")
+def marked():
+    V, F = bumpy()
+    bits = np.random.default_rng(7).integers(0, 2, 32)
+    W, report = embed_arrays(V, F, bits, key=KEY, params=PARAMS)
+    return V, F, W, bits, report
+
+
+def test_embed_reports_only_carriers_that_read_back(marked):
+    V, F, W, bits, report = marked
+    assert report.method == "local" and report.strength == pytest.approx(0.1)
+    assert report.n_marked_regions >= 1
+    for r in report.regions:
+        assert r.kind == "local" and r.marked and r.errors == 0
+        assert r.bits_read_back + r.erasures == 32
+    # only positions change, and by little
+    assert W.shape == V.shape
+    assert 0 < np.linalg.norm(W - V, axis=1).max() < 0.01 * np.linalg.norm(np.ptp(V, axis=0))
+
+
+def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked):
+    V, F, W, bits, report = marked
+    det = detect_arrays(W, F, bits, key=KEY, params=PARAMS)
+    assert det.detected and det.n_detected_regions >= 1
+    assert all(r.kind == "local" for r in det.regions)
+    ext = extract_arrays(W, F, key=KEY, params=PARAMS)
+    diag = report.bbox_diagonal
+    for rep in report.regions:
+        same = [r for r in ext.regions
+                if np.linalg.norm(np.subtract(r.centre, rep.centre)) < 1e-6 * diag]
+        assert len(same) == 1
+        read = ~same[0].erased
+        assert np.array_equal(same[0].bits[read], bits[read])
+    # the consensus of the carriers that read like marked ones is the payload
+    assert ext.consensus_hex == report.payload
+
+
+def test_unmarked_mesh_and_wrong_key_are_not_detected(marked):
+    V, F, W, bits, _ = marked
+    assert not detect_arrays(V, F, bits, key=KEY, params=PARAMS).detected
+    assert not detect_arrays(W, F, bits, key="another key", params=PARAMS).detected
+    wrong = 1 - bits
+    assert not detect_arrays(W, F, wrong, key=KEY, params=PARAMS).detected
+
+
+def test_detected_after_rotation_scaling_translation(marked):
+    V, F, W, bits, _ = marked
+    R = Rotation.from_euler("xyz", [0.4, -1.1, 2.0]).as_matrix()
+    W2 = 3.7 * W @ R.T + np.array([5.0, -2.0, 11.0])
+    assert detect_arrays(W2, F, bits, key=KEY, params=PARAMS).detected
+
+
+def test_detected_after_a_crop_that_keeps_one_carrier_whole(marked):
+    V, F, W, bits, report = marked
+    # cut 25 % of the area on the side facing away from the first carrier and its partner: both
+    # balls stay whole, so the carrier is exactly as embedded (the point of local carriers)
+    g = geometry(analysis_surface(W, F), F)
+    found = read_local(W, F, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1)
+    rep = report.regions[0]
+    spec = min(found, key=lambda f: np.linalg.norm(f.spec.centre - np.array(rep.centre))).spec
+    mid = 0.5 * (spec.centre + spec.partner)
+    direction = -mid / np.linalg.norm(mid)
+    W2, F2, vmap = attacks.crop_plane(W, F, 0.25, direction=direction, return_map=True)
+    kept = np.zeros(len(W), bool)
+    kept[vmap] = True
+    assert kept[ball(g, spec.centre, spec.radius)].all()
+    assert kept[ball(g, spec.partner, spec.radius)].all()
+    assert detect_arrays(W2, F2, bits, key=KEY, params=PARAMS).detected
+    # and the same crop of the unmarked mesh is not
+    V2, G2 = attacks.crop_plane(V, F, 0.25, direction=direction)
+    assert not detect_arrays(V2, G2, bits, key=KEY, params=PARAMS).detected
+
+
+def test_mesh_too_small_for_local_carriers_is_refused():
+    m = trimesh.creation.icosphere(subdivisions=2)  # 162 vertices: no carrier holds 64 × 5
+    V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+    bits = np.random.default_rng(0).integers(0, 2, 64)
+    with pytest.raises(MeshmarkError, match="local carriers"):
+        embed_arrays(V, F, bits, params=Params(method="local"))
