@@ -12,7 +12,7 @@ from meshmark.carriers import analysis_surface, ball, geometry
 from meshmark.detection import read_local, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params
-from meshmark.watermark import detect_arrays, detect_from, embed_arrays, extract_arrays
+from meshmark.watermark import detect_arrays, embed_arrays, extract_arrays
 
 PARAMS = Params(method="local", n_bits=32, local_band=(0.1, 0.25))
 KEY = "test-key"
@@ -50,18 +50,12 @@ def test_embed_reports_only_carriers_that_read_back(marked):
     assert 0 < np.linalg.norm(W - V, axis=1).max() < 0.01 * np.linalg.norm(np.ptp(V, axis=0))
 
 
-@pytest.fixture(scope="module")
-def extraction(marked):
+def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked):
     V, F, W, bits, report = marked
-    return extract_arrays(W, F, key=KEY, params=PARAMS)
-
-
-def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked, extraction):
-    V, F, W, bits, report = marked
-    det = detect_from(extraction, bits, PARAMS)
+    det = detect_arrays(W, F, bits, key=KEY, params=PARAMS)
     assert det.detected and det.n_detected_regions >= 1
     assert all(r.kind == "local" for r in det.regions)
-    ext = extraction
+    ext = extract_arrays(W, F, key=KEY, params=PARAMS)
     diag = report.bbox_diagonal
     for rep in report.regions:
         same = [r for r in ext.regions
@@ -73,14 +67,12 @@ def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked, ext
     assert ext.consensus_hex == report.payload
 
 
-def test_unmarked_mesh_wrong_key_and_wrong_payload_are_not_detected(marked, extraction):
+def test_unmarked_mesh_and_wrong_key_are_not_detected(marked):
     V, F, W, bits, _ = marked
     assert not detect_arrays(V, F, bits, key=KEY, params=PARAMS).detected
     assert not detect_arrays(W, F, bits, key="another key", params=PARAMS).detected
-    assert not detect_from(extraction, 1 - bits, PARAMS).detected
-    rng = np.random.default_rng(11)
-    for _ in range(20):
-        assert not detect_from(extraction, rng.integers(0, 2, 32), PARAMS).detected
+    wrong = 1 - bits
+    assert not detect_arrays(W, F, wrong, key=KEY, params=PARAMS).detected
 
 
 def test_detected_after_rotation_scaling_translation(marked):

@@ -582,7 +582,7 @@ def _dedupe_points(C: np.ndarray, tol: float) -> np.ndarray:
     return C[np.sort(first)]
 
 
-START_DEDUPE = 0.1
+START_DEDUPE = 0.2
 
 
 def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
@@ -670,24 +670,12 @@ def pair_stability(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(),
     return back.reshape(m, trials).mean(axis=1)
 
 
-def capacity_radius(geom: Geometry, capacity: float) -> float:
-    """The radius at which a tapered ball holds about ``capacity`` effective vertices on this mesh.
-
-    A ball of radius R covers ~πR² of surface; with the taper and Kish's count its capacity is
-    ~0.75·πR²/ā for the mean vertex area ā (measured on five shared meshes: 0.6–1.2, median 0.78).
-    It depends on the sampling density only, so a crop does not change it, nor does RST relative to
-    the diagonal."""
-    a = float(geom.area[geom.area > 0].mean())
-    return float(np.sqrt(capacity * a / (0.75 * np.pi)))
-
-
 def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(), *,
                     radius_band: tuple[float, float] = (0.10, 0.22), min_stability: float = 0.875,
-                    separation: float = 0.5, smallest_first: bool = False):
+                    separation: float = 0.5):
     """The embedder's choice among the pairs :func:`find_pairs` returns: radius within
-    ``radius_band`` × diagonal, stable under restarts (:func:`pair_stability`), largest (or
-    smallest) first, centres at least ``separation`` × the smaller radius apart. Returns indices
-    into ``c``."""
+    ``radius_band`` × diagonal, stable under restarts (:func:`pair_stability`), largest first, centres
+    at least ``separation`` × the smaller radius apart. Returns indices into ``c``."""
     D = geom.diagonal
     ok = np.flatnonzero((R > radius_band[0] * D) & (R < radius_band[1] * D))
     if ok.size == 0:
@@ -695,7 +683,7 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
     st = pair_stability(geom, c[ok], p[ok], R[ok], search)
     ok = ok[st >= min_stability]
     chosen: list[int] = []
-    for i in ok[np.argsort(R[ok] if smallest_first else -R[ok], kind="stable")]:
+    for i in ok[np.argsort(-R[ok], kind="stable")]:
         if all(np.linalg.norm(c[i] - c[j]) > separation * min(R[i], R[j]) for j in chosen):
             chosen.append(int(i))
     return np.asarray(chosen, dtype=np.int64)

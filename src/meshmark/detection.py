@@ -16,33 +16,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meshmark.carriers import (
-    Geometry,
-    LocalSearch,
-    analysis_surface,
-    capacity_radius,
-    find_pairs,
-    geometry,
-    local_carrier,
-)
+from meshmark.carriers import LocalSearch, analysis_surface, find_pairs, geometry, local_carrier
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.histogram import BinReading
 
 
-def search_for(band: tuple[float, float], geom: Geometry | None = None,
-               capacity: float = 0.0) -> LocalSearch:
+def search_for(band: tuple[float, float]) -> LocalSearch:
     """The search that finds carriers chosen with radii in ``band`` × diagonal: a crop shrinks the
-    diagonal (a 50 % cut by up to ~1.7×), so radii from 0.7× the band's bottom to 1.7× its top.
-
-    With ``geom`` and ``capacity``, radii too small to hold ``capacity`` vertices on this mesh
-    (below 0.8 × :func:`meshmark.carriers.capacity_radius`, which a crop does not change) are not
-    searched: the embedder never marks them, and they are where most fixed points are."""
+    diagonal (a 50 % cut by up to ~1.7×), so radii from 0.7× the band's bottom to 1.7× its top."""
     lo, hi = band
-    rmin = 0.7 * lo
-    if geom is not None and capacity > 0:
-        rmin = max(rmin, 0.8 * capacity_radius(geom, capacity) / geom.diagonal)
-    rmax = max(1.7 * hi, 1.25 * rmin)
-    return LocalSearch(radius_min=round(rmin, 9), radius_max=round(rmax, 9))
+    return LocalSearch(radius_min=round(0.7 * lo, 9), radius_max=round(1.7 * hi, 9))
 
 
 @dataclass(frozen=True)
@@ -54,12 +37,11 @@ class LocalReading:
     reading: BinReading
 
 
-def read_local(V, F, n_bits: int, search, *, min_count: float,
+def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
                variant: str = "mean", strength: float = 0.1, range_quantiles=(0.02, 0.9),
                smoothing: float = 1.0, min_capacity: float = 0.0) -> list[LocalReading]:
     """Every local carrier of the mesh (blind search on its analysis surface,
     :func:`meshmark.carriers.analysis_surface`) and its bins, read on the real positions V.
-    ``search`` is a :class:`LocalSearch` or a function of the mesh's geometry returning one.
 
     Carriers whose effective vertex count is below ``min_capacity`` are not read at all: the
     embedder never marks them (it needs ``n_bits × min_bin_count``), and each reading costs
@@ -67,8 +49,6 @@ def read_local(V, F, n_bits: int, search, *, min_count: float,
     fixed points, of which 850 can hold 32 bits.
     """
     geom = geometry(analysis_surface(V, F, smoothing), F)
-    if callable(search):
-        search = search(geom)
     c, p, R = find_pairs(geom, search)
     out = []
     for i in range(len(R)):

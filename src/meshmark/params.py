@@ -69,11 +69,8 @@ class Params:
     max_boost : bins that read back wrong (or weakly) are pushed harder in the next pass, up to this
         multiple of ``strength`` (and always below the variant's limit).
     false_positive_rate : detection threshold: chance that an unmarked mesh is detected.
-    local_band : (lo, hi) radii, × the diagonal, of the local carriers the embedder may choose; it
-        takes the smallest stable ones, from where a carrier holds 1.5× the vertices the payload
-        needs (:func:`meshmark.carriers.capacity_radius`; on 13k-vertex meshes ≈ 0.1, on 50k ≈ 0.06)
-        up to hi. The extractor searches 0.7·lo … 1.7·hi of the suspect's own diagonal (a crop
-        shrinks it), skipping radii too small to hold the payload.
+    local_band : (lo, hi) radii, × the diagonal, of the local carriers the embedder chooses; the
+        extractor searches 0.7·lo … 1.7·hi of the suspect's own diagonal (a crop shrinks it).
     local_separation : chosen local carriers' centres are at least this × the smaller radius apart.
         Measured (``python benchmarks/bench_crop.py``, see the README): at 0.5 the carriers overlap
         so much that one vertex must serve five or more and the joint solve does not converge on
@@ -103,7 +100,7 @@ class Params:
     follow_passes: int = 3
     max_boost: float = 2.4
     false_positive_rate: float = 1e-6
-    local_band: tuple[float, float] = (0.05, 0.22)
+    local_band: tuple[float, float] = (0.10, 0.22)
     local_separation: float = 1.2
     local_smoothing: float = 1.0
 

@@ -62,14 +62,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
-from meshmark.carriers import (
-    analysis_surface,
-    capacity_radius,
-    choose_carriers,
-    find_pairs,
-    geometry,
-    tail_mean,
-)
+from meshmark.carriers import analysis_surface, choose_carriers, find_pairs, geometry, tail_mean
 from meshmark.detection import read_local, same_carrier, search_for
 from meshmark.embedding import CarrierSpec, embed_local
 from meshmark.errors import MeshmarkError
@@ -760,17 +753,14 @@ def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Par
 def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
     """Choose local carriers, embed them jointly, and verify with the blind extractor itself."""
     geom = geometry(analysis_surface(V0, F, params.local_smoothing), F)
-    need = _capacity(params)
-    search = search_for(params.local_band, geom, need)
+    search = search_for(params.local_band)
     if progress:
         progress("finding local carriers")
     c, p, R = find_pairs(geom, search)
-    # the smallest carriers that hold the payload survive the most crops: the band starts at the
-    # radius where a carrier holds 1.5× what the extractor needs
-    lo = max(params.local_band[0], capacity_radius(geom, 1.5 * need) / geom.diagonal)
-    sel = choose_carriers(geom, c, p, R, search, radius_band=(lo, params.local_band[1]),
-                          separation=params.local_separation, smallest_first=True)
+    sel = choose_carriers(geom, c, p, R, search, radius_band=params.local_band,
+                          separation=params.local_separation)
     specs = [CarrierSpec("local", c[i], p[i], float(R[i])) for i in sel]
+    need = _capacity(params)
     # a margin over what the extractor requires (need): the capacity moves a little with the mark
     specs = [s for s in specs if _local_capacity(geom, s, search) >= 1.1 * need]
     if not specs:
@@ -787,8 +777,7 @@ def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
     marked = res.V
     if progress:
         progress("verifying with the blind extractor")
-    found = read_local(marked, F, params.n_bits, lambda g: search_for(params.local_band, g, need),
-                       min_count=params.min_bin_count,
+    found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
                        variant=params.variant, strength=params.strength,
                        range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                        min_capacity=need)
@@ -833,8 +822,7 @@ def _local_capacity(geom, spec, search) -> float:
 def _extract_local(V, F, key, params: Params, progress: Progress) -> Extraction:
     if progress:
         progress("finding local carriers")
-    need = _capacity(params)
-    found = read_local(V, F, params.n_bits, lambda g: search_for(params.local_band, g, need),
+    found = read_local(V, F, params.n_bits, search_for(params.local_band),
                        min_count=params.min_bin_count, variant=params.variant,
                        strength=params.strength, range_quantiles=params.range_quantiles,
                        smoothing=params.local_smoothing, min_capacity=_capacity(params))
