@@ -1,9 +1,11 @@
 """Blind recovery of local carriers after crops (the geometry half of the cropping issue).
 
     python benchmarks/bench_carriers.py [MESH ...] [--cuts 5] [--seed 0] [--band 0.10 0.22]
+                                        [--separation 1.2]
 
 For each mesh (default: the paper's three and bimba, casting, fandisk from ../shared/meshes), the
-embedder's carriers are chosen (:func:`meshmark.carriers.choose_carriers`); then for ``--cuts``
+embedder's carriers are chosen (:func:`meshmark.carriers.choose_carriers`, on the analysis surface
+:func:`meshmark.carriers.analysis_surface`, as the local method does); then for ``--cuts``
 random crops of each kind — plane cuts removing 10 / 30 / 50 % of the area, and balls keeping 50 %
 around a random vertex — the blind search (:func:`meshmark.carriers.find_pairs`) runs on the
 cropped mesh. Printed per mesh and kind: carriers the crop left whole (both balls), how many of
@@ -22,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from meshmark import attacks
-from meshmark.carriers import LocalSearch, ball, choose_carriers, find_pairs, geometry
+from meshmark.carriers import LocalSearch, analysis_surface, ball, choose_carriers, find_pairs, geometry
 from meshmark.mesh import load_mesh
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
@@ -35,6 +37,8 @@ def main() -> None:
     ap.add_argument("meshes", nargs="*")
     ap.add_argument("--cuts", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--separation", type=float, default=1.2,
+                    help="chosen carriers' centres at least this × the smaller radius apart")
     ap.add_argument("--band", type=float, nargs=2, default=(0.10, 0.22),
                     help="radius band of the chosen carriers, × the diagonal")
     args = ap.parse_args()
@@ -48,11 +52,12 @@ def main() -> None:
     for path in paths:
         mesh = load_mesh(path)
         V, F = mesh.vertices, mesh.faces
-        g = geometry(V, F)
+        # on the analysis surface, as the local method finds its carriers
+        g = geometry(analysis_surface(V, F), F)
         t0 = time.perf_counter()
         c, p, R = find_pairs(g, search)
         t_find = time.perf_counter() - t0
-        sel = choose_carriers(g, c, p, R, search, radius_band=(lo, hi))
+        sel = choose_carriers(g, c, p, R, search, radius_band=(lo, hi), separation=args.separation)
         c, p, R = c[sel], p[sel], R[sel]
         print(f"{path.stem:16} carriers {len(c)}, R/diag {np.round(np.sort(R / g.diagonal), 3)}, "
               f"search on the whole mesh {t_find:.1f} s", flush=True)
@@ -67,7 +72,7 @@ def main() -> None:
                     V2, F2, vmap = attacks.crop_ball(V, F, frac, seed=seed, return_map=True)
                 kept = np.zeros(len(V), bool)
                 kept[vmap] = True
-                g2 = geometry(V2, F2)
+                g2 = geometry(analysis_surface(V2, F2), F2)
                 t0 = time.perf_counter()
                 c2, _, R2 = find_pairs(g2, search)
                 secs.append(time.perf_counter() - t0)

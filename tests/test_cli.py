@@ -167,3 +167,40 @@ def test_salient_and_regions_commands(tmp_path, capsys):
     colours = coloured.vertex_attributes["color"]
     assert len(np.unique(colours[:, :3], axis=0)) == info["n_regions"]
     np.testing.assert_array_equal(coloured.faces, load_mesh(SMALL).faces)
+
+
+def test_embed_local_that_cannot_mark_exits_2_and_writes_nothing(tmp_path):
+    # 1.8k vertices cannot hold 64 bits in any local carrier: one line, exit 2, no file
+    out = tmp_path / "out.ply"
+    proc = subprocess.run(
+        [sys.executable, "-m", "meshmark.cli", "embed", str(SMALL), str(out), "--payload", PAYLOAD,
+         "--method", "local", "--quiet"], capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("meshmark: error: ") and proc.stderr.count("\n") == 1
+    assert "local carriers" in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_embed_and_detect_local_on_a_real_mesh(tmp_path, capsys):
+    src = MESHES / "spot_9511v.ply"
+    out, rep = tmp_path / "spot_local.ply", tmp_path / "report.json"
+    assert main(["embed", str(src), str(out), "--payload", PAYLOAD, "--key", "k", "--method", "local",
+                 "--report", str(rep), "--quiet"]) == 0
+    report = json.loads(rep.read_text())
+    assert report["method"] == "local" and report["all_bits_read_back"]
+    assert report["n_marked_regions"] >= 1
+    assert all(r["kind"] == "local" and r["errors"] == 0 for r in report["regions"])
+    assert main(["detect", str(out), "--payload", PAYLOAD, "--key", "k", "--method", "local",
+                 "--json", "--quiet"]) == 0
+    det = json.loads(capsys.readouterr().out)
+    assert det["detected"] and {r["kind"] for r in det["regions"]} == {"local"}
+    # rotated, scaled and moved (crops: tests/test_detection.py and benchmarks/bench_crop.py)
+    rst = tmp_path / "rst.ply"
+    assert main(["attack", str(out), str(rst), "--rst", "--seed", "3", "--quiet"]) == 0
+    assert main(["detect", str(rst), "--payload", PAYLOAD, "--key", "k", "--method", "local",
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    # the unmarked original is not detected (exit 1)
+    assert main(["detect", str(src), "--payload", PAYLOAD, "--key", "k", "--method", "local",
+                 "--quiet"]) == 1

@@ -12,7 +12,13 @@ from meshmark.carriers import analysis_surface, ball, geometry
 from meshmark.detection import read_local, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params
-from meshmark.watermark import detect_arrays, embed_arrays, extract_arrays
+from meshmark.watermark import (
+    detect_arrays,
+    detect_from,
+    embed_arrays,
+    extract_arrays,
+    local_extraction,
+)
 
 PARAMS = Params(method="local", n_bits=32, local_band=(0.1, 0.25))
 KEY = "test-key"
@@ -50,12 +56,18 @@ def test_embed_reports_only_carriers_that_read_back(marked):
     assert 0 < np.linalg.norm(W - V, axis=1).max() < 0.01 * np.linalg.norm(np.ptp(V, axis=0))
 
 
-def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked):
+@pytest.fixture(scope="module")
+def extraction(marked):
     V, F, W, bits, report = marked
-    det = detect_arrays(W, F, bits, key=KEY, params=PARAMS)
+    return extract_arrays(W, F, key=KEY, params=PARAMS)
+
+
+def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked, extraction):
+    V, F, W, bits, report = marked
+    det = detect_from(extraction, bits, PARAMS)
     assert det.detected and det.n_detected_regions >= 1
     assert all(r.kind == "local" for r in det.regions)
-    ext = extract_arrays(W, F, key=KEY, params=PARAMS)
+    ext = extraction
     diag = report.bbox_diagonal
     for rep in report.regions:
         same = [r for r in ext.regions
@@ -67,12 +79,14 @@ def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked):
     assert ext.consensus_hex == report.payload
 
 
-def test_unmarked_mesh_and_wrong_key_are_not_detected(marked):
+def test_unmarked_mesh_wrong_key_and_wrong_payload_are_not_detected(marked, extraction):
     V, F, W, bits, _ = marked
     assert not detect_arrays(V, F, bits, key=KEY, params=PARAMS).detected
     assert not detect_arrays(W, F, bits, key="another key", params=PARAMS).detected
-    wrong = 1 - bits
-    assert not detect_arrays(W, F, wrong, key=KEY, params=PARAMS).detected
+    assert not detect_from(extraction, 1 - bits, PARAMS).detected
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        assert not detect_from(extraction, rng.integers(0, 2, 32), PARAMS).detected
 
 
 def test_detected_after_rotation_scaling_translation(marked):
@@ -109,3 +123,38 @@ def test_mesh_too_small_for_local_carriers_is_refused():
     bits = np.random.default_rng(0).integers(0, 2, 64)
     with pytest.raises(MeshmarkError, match="local carriers"):
         embed_arrays(V, F, bits, params=Params(method="local"))
+
+
+@pytest.fixture(scope="module")
+def unmarked_readings(marked):
+    V, F, W, bits, _ = marked
+    return read_local(V, F, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1,
+                      min_capacity=32 * 5)
+
+
+def test_wrong_keys_and_payloads_are_never_detected(marked, unmarked_readings):
+    # the search does not depend on the key: one search of the marked mesh, 300 wrong keys; and the
+    # unmarked mesh against 300 random payloads
+    V, F, W, bits, _ = marked
+    found = read_local(W, F, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1,
+                       min_capacity=32 * 5)
+    assert detect_from(local_extraction(found, KEY, PARAMS), bits, PARAMS).detected
+    for k in range(300):
+        assert not detect_from(local_extraction(found, f"wrong-{k}", PARAMS), bits, PARAMS).detected
+    ext = local_extraction(unmarked_readings, KEY, PARAMS)
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        assert not detect_from(ext, rng.integers(0, 2, 32), PARAMS).detected
+
+
+def test_p_values_of_unmarked_readings_are_conservative(unmarked_readings):
+    # Under the null (no mark), P(p ≤ q) ≤ q for every reading. Readings overlap and sparse bins read
+    # biased bits, which the detector's two-sided null (max of the two p-values) must absorb.
+    # Stated tolerance: the empirical rate at q ∈ {0.01, 0.05, 0.2} is at most 1.5·q + 0.01.
+    ext = local_extraction(unmarked_readings, KEY, PARAMS)
+    rng = np.random.default_rng(4)
+    p = np.array([r.p_value for _ in range(20)
+                  for r in detect_from(ext, rng.integers(0, 2, 32), PARAMS).regions])
+    assert p.size >= 20 * 100
+    for q in (0.01, 0.05, 0.2):
+        assert (p <= q).mean() <= 1.5 * q + 0.01, (q, (p <= q).mean())

@@ -826,6 +826,12 @@ def _extract_local(V, F, key, params: Params, progress: Progress) -> Extraction:
                        min_count=params.min_bin_count, variant=params.variant,
                        strength=params.strength, range_quantiles=params.range_quantiles,
                        smoothing=params.local_smoothing, min_capacity=_capacity(params))
+    return local_extraction(found, key, params)
+
+
+def local_extraction(found, key, params: Params) -> Extraction:
+    """The extraction of a list of :class:`meshmark.detection.LocalReading` under ``key``: the
+    search does not depend on the key, so many keys can be tried on one search."""
     _, perm = key_schedule(key, params.n_bits)
     out, energy = [], []
     for f in found:
