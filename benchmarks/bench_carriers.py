@@ -1,7 +1,7 @@
 """Blind recovery of local carriers after crops (the geometry half of the cropping issue).
 
     python benchmarks/bench_carriers.py [MESH ...] [--cuts 5] [--seed 0] [--band 0.10 0.22]
-                                        [--separation 1.2]
+                                        [--separation 1.2] [--tol 1e-4]
 
 For each mesh (default: the paper's three and bimba, casting, fandisk from ../shared/meshes), the
 embedder's carriers are chosen (:func:`meshmark.carriers.choose_carriers`, on the analysis surface
@@ -9,7 +9,8 @@ embedder's carriers are chosen (:func:`meshmark.carriers.choose_carriers`, on th
 random crops of each kind — plane cuts removing 10 / 30 / 50 % of the area, and balls keeping 50 %
 around a random vertex — the blind search (:func:`meshmark.carriers.find_pairs`) runs on the
 cropped mesh. Printed per mesh and kind: carriers the crop left whole (both balls), how many of
-those the search found again exactly (centre and radius within 1e-7 of the diagonal), the crops in
+those the search found again (centre and radius within ``--tol`` × the diagonal: 1e-4, a tenth of
+a local bin width; the analysis surface changes a little near a cut, so not exactly), the crops in
 which at least one carrier was left whole / was found, the readings the search returned (what a
 detector would have to correct for) and its time. No payload is embedded: this measures whether
 the extractor can find the carriers, not whether it can read them.
@@ -37,6 +38,9 @@ def main() -> None:
     ap.add_argument("meshes", nargs="*")
     ap.add_argument("--cuts", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tol", type=float, default=1e-4,
+                    help="found = centre and radius within this × the diagonal (default 1e-4, a "
+                         "tenth of a bin width)")
     ap.add_argument("--separation", type=float, default=1.2,
                     help="chosen carriers' centres at least this × the smaller radius apart")
     ap.add_argument("--band", type=float, nargs=2, default=(0.10, 0.22),
@@ -84,7 +88,7 @@ def main() -> None:
                     w += 1
                     if len(c2):
                         err = np.min(np.linalg.norm(c2 - c[i], axis=1) + np.abs(R2 - R[i]))
-                        f += err < 1e-7 * g.diagonal
+                        f += err < args.tol * g.diagonal
                 whole += w
                 found += f
                 any_whole += w > 0

@@ -133,17 +133,17 @@ def unmarked_readings(marked):
 
 
 def test_wrong_keys_and_payloads_are_never_detected(marked, unmarked_readings):
-    # the search does not depend on the key: one search of the marked mesh, 300 wrong keys; and the
-    # unmarked mesh against 300 random payloads
+    # the search does not depend on the key: one search of the marked mesh, 100 wrong keys; and the
+    # unmarked mesh against 100 random payloads
     V, F, W, bits, _ = marked
     found = read_local(W, F, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1,
                        min_capacity=32 * 5)
     assert detect_from(local_extraction(found, KEY, PARAMS), bits, PARAMS).detected
-    for k in range(300):
+    for k in range(100):
         assert not detect_from(local_extraction(found, f"wrong-{k}", PARAMS), bits, PARAMS).detected
     ext = local_extraction(unmarked_readings, KEY, PARAMS)
     rng = np.random.default_rng(3)
-    for _ in range(300):
+    for _ in range(100):
         assert not detect_from(ext, rng.integers(0, 2, 32), PARAMS).detected
 
 

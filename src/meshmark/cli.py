@@ -92,7 +92,8 @@ def _cmd_embed(args) -> int:
         _write_json_atomic(args.report, report.to_dict())
     if not args.quiet:
         status = "all bits read back" if report.all_bits_read_back else "SOME BITS NOT READ BACK"
-        print(f"marked {report.n_marked_regions}/{report.n_regions} regions of {src.name} "
+        unit = "local carriers" if report.method == "local" else "regions"
+        print(f"marked {report.n_marked_regions}/{report.n_regions} {unit} of {src.name} "
               f"({status}); max displacement {report.max_displacement:.3g} "
               f"({100 * report.max_displacement / report.bbox_diagonal:.3f} % of the diagonal) "
               f"-> {dst}", file=sys.stderr)
@@ -121,6 +122,10 @@ def _cmd_extract(args) -> int:
         _print_json(ext.to_dict())
         return 0
     print(ext.consensus_hex)
+    if params.method == "local":
+        print(f"{len(ext.regions)} local carriers read; the consensus is voted by those that read "
+              f"like marked ones")
+        return 0
     for r in (r for r in ext.regions if r.partition == 0):
         print(f"region {r.id}: seed {r.seed_vertex}, {r.n_vertices} vertices, bits {to_hex(r.bits)}"
               f", {r.erasures} erasures")
@@ -144,6 +149,15 @@ def _cmd_detect(args) -> int:
     else:
         verdict = "DETECTED" if det.detected else "not detected"
         primary = sum(r.partition == 0 for r in det.regions)
+        if params.method == "local":
+            print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold "
+                  f"{det.threshold:.3f}), found in {det.n_detected_regions} of {det.n_regions} local "
+                  f"carriers read, false-positive probability {det.false_positive_probability:.3g}")
+            for r in det.regions:
+                if r.detected:
+                    print(f"carrier {r.id}: {r.n_vertices} vertices, correlation "
+                          f"{r.correlation:.3f}, {r.erasures} erasures, detected")
+            return 0 if det.detected else 1
         print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold {det.threshold:.3f}),"
               f" found in {det.n_detected_regions} of {primary} regions ({det.n_regions} read, with"
               f" alternative partitions), false-positive probability "

@@ -72,9 +72,10 @@ class Params:
     local_band : (lo, hi) radii, × the diagonal, of the local carriers the embedder chooses; the
         extractor searches 0.7·lo … 1.7·hi of the suspect's own diagonal (a crop shrinks it).
     local_separation : chosen local carriers' centres are at least this × the smaller radius apart.
-        Measured (``python benchmarks/bench_crop.py``, see the README): at 0.5 the carriers overlap
-        so much that one vertex must serve five or more and the joint solve does not converge on
-        most meshes; at 1.2 most carriers read back after 3–5 steps.
+        ``python benchmarks/bench_crop.py --cuts 5 --set local_separation=0.8`` against the default
+        1.2: about the same crop survival, Hausdorff distance up to 0.50 % of the diagonal (fandisk)
+        against ≤ 0.21 %; at 0.5 (prototype, before the analysis surface) one vertex served five or
+        more carriers and the joint solve did not converge.
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.carriers.analysis_surface`); bins are read on V.
     """

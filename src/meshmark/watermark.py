@@ -62,7 +62,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
-from meshmark.carriers import analysis_surface, choose_carriers, find_pairs, geometry, tail_mean
+from meshmark.carriers import (
+    analysis_surface,
+    choose_carriers,
+    find_pairs,
+    geometry,
+    local_carrier,
+    tail_mean,
+)
 from meshmark.detection import read_local, same_carrier, search_for
 from meshmark.embedding import CarrierSpec, embed_local
 from meshmark.errors import MeshmarkError
@@ -499,7 +506,7 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     bits = _bits_array(payload, params)
     bin_bits = scramble(bits, key)
     if params.method == "local":
-        return _embed_local(V0, F, bits, bin_bits, params, progress)
+        return _embed_local(V0, F, bits, bin_bits, key, params, progress)
     regions = analyse(V0, F, params, progress=progress)
     if not any(r.capacity >= _capacity(params) for r in regions):
         biggest = max((r.vertices.size for r in regions), default=0)
@@ -750,8 +757,10 @@ def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Par
 # --- local carriers (method "local") ---------------------------------------------------------------
 
 
-def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
-    """Choose local carriers, embed them jointly, and verify with the blind extractor itself."""
+def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress):
+    """Choose local carriers, embed them jointly, and verify with the blind extractor itself: a
+    carrier is reported marked only when the extractor finds it on the marked mesh, reads no bin
+    wrong, and detects the payload in it alone (the correction over all readings included)."""
     geom = geometry(analysis_surface(V0, F, params.local_smoothing), F)
     search = search_for(params.local_band)
     if progress:
@@ -781,10 +790,12 @@ def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
                        variant=params.variant, strength=params.strength,
                        range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                        min_capacity=need)
+    det = detect_from(local_extraction(found, key, params), bits, params)
     tol = 1e-6 * geom.diagonal
     reports = []
     for i, spec in enumerate(res.specs):
-        hit = next((f for f in found if same_carrier(f.spec, spec, tol)), None)
+        j = next((j for j, f in enumerate(found) if same_carrier(f.spec, spec, tol)), None)
+        hit = found[j] if j is not None else None
         if hit is None:
             reports.append(RegionReport(id=i, seed_vertex=-1, n_vertices=0, marked=False,
                                         bits_read_back=0, erasures=params.n_bits, errors=0,
@@ -795,12 +806,13 @@ def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
         ok = ~r.erased & (r.bits == bin_bits)
         errors = int((~r.erased & (r.bits != bin_bits)).sum())
         reports.append(RegionReport(
-            id=i, seed_vertex=-1, n_vertices=hit.n_vertices, marked=errors == 0,
+            id=i, seed_vertex=-1, n_vertices=hit.n_vertices,
+            marked=errors == 0 and det.regions[j].detected,
             bits_read_back=int(ok.sum()), erasures=r.n_erasures, errors=errors, kind="local",
             centre=tuple(map(float, hit.spec.centre)), radius=float(hit.spec.radius)))
     if not any(rep.marked for rep in reports):
         raise MeshmarkError(
-            f"could not mark any local carrier so that the extractor reads it back ({len(specs)} "
+            f"could not mark any local carrier so that the blind extractor finds it ({len(specs)} "
             f"tried); nothing written; try --method global")
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     report = EmbedReport(
@@ -812,8 +824,6 @@ def _embed_local(V0, F, bits, bin_bits, params: Params, progress: Progress):
 
 
 def _local_capacity(geom, spec, search) -> float:
-    from meshmark.carriers import local_carrier
-
     car = local_carrier(geom, spec.centre, spec.partner, spec.radius,
                         taper_start=search.taper_start)
     return car.capacity
