@@ -144,9 +144,7 @@ def test_bench_writes_tables_and_plots(tmp_path):
     saved = json.loads((tmp_path / "results.json").read_text())
     run = saved["meshes"][0]
     assert set(run["methods"]) == {"salient", "global", "local"}
-    # 1.8k vertices: too few for local carriers of 64 bits, which the bench records and skips
-    assert "too small" in run["methods"]["local"]["not_marked"]
-    for entry in (run["methods"]["salient"], run["methods"]["global"]):
+    for entry in run["methods"].values():
         assert entry["table"]["none"]["max_correlation"] == pytest.approx(1.0)
         assert entry["table"]["none"]["detected"]
         assert len(entry["grid"]) >= 10
@@ -170,16 +168,23 @@ def test_salient_and_regions_commands(tmp_path, capsys):
 
 
 def test_embed_local_that_cannot_mark_exits_2_and_writes_nothing(tmp_path):
-    # 1.8k vertices cannot hold 64 bits in any local carrier: one line, exit 2, no file
+    # 642 vertices cannot hold 64 bits in any local carrier: one line, exit 2, no file
+    import trimesh
+
+    from meshmark.mesh import Mesh, save_mesh
+
+    m = trimesh.creation.icosphere(subdivisions=3)
+    src = tmp_path / "tiny.ply"
+    save_mesh(Mesh(vertices=np.asarray(m.vertices, float), faces=np.asarray(m.faces)), src)
     out = tmp_path / "out.ply"
     proc = subprocess.run(
-        [sys.executable, "-m", "meshmark.cli", "embed", str(SMALL), str(out), "--payload", PAYLOAD,
+        [sys.executable, "-m", "meshmark.cli", "embed", str(src), str(out), "--payload", PAYLOAD,
          "--method", "local", "--quiet"], capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode == 2
     assert proc.stderr.startswith("meshmark: error: ") and proc.stderr.count("\n") == 1
     assert "local carriers" in proc.stderr and "Traceback" not in proc.stderr
-    assert not out.exists() and list(tmp_path.iterdir()) == []
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["tiny.ply"]
 
 
 def test_embed_and_detect_local_on_a_real_mesh(tmp_path, capsys):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -158,3 +160,29 @@ def test_p_values_of_unmarked_readings_are_conservative(unmarked_readings):
     assert p.size >= 20 * 100
     for q in (0.01, 0.05, 0.2):
         assert (p <= q).mean() <= 1.5 * q + 0.01, (q, (p <= q).mean())
+
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
+
+
+@pytest.mark.parametrize("name", ["bunny_npm", "casting"])
+def test_small_or_high_genus_real_meshes_read_back_or_refuse(name):
+    # issue 8: a 1.8k-vertex mesh and casting (genus 9) — every reported carrier reads back and the
+    # mark is detected, or embed refuses (exit 2 in the CLI); never a mark nobody can read
+    path = SHARED / f"{name}.ply"
+    if not path.is_file():
+        pytest.skip("../shared/meshes not present")
+    from meshmark.mesh import load_mesh
+
+    mesh = load_mesh(path)
+    bits = np.random.default_rng(5).integers(0, 2, 64)
+    params = Params(method="local")
+    try:
+        W, report = embed_arrays(mesh.vertices, mesh.faces, bits, key=KEY, params=params)
+    except MeshmarkError as exc:
+        assert "local carriers" in str(exc)
+        return
+    assert report.n_marked_regions >= 1
+    assert all(r.errors == 0 and r.marked for r in report.regions)
+    det = detect_arrays(W, mesh.faces, bits, key=KEY, params=params)
+    assert det.detected and det.n_detected_regions >= 1

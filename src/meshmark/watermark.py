@@ -766,17 +766,24 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
     if progress:
         progress("finding local carriers")
     c, p, R = find_pairs(geom, search)
-    sel = choose_carriers(geom, c, p, R, search, radius_band=params.local_band,
-                          separation=params.local_separation)
-    specs = [CarrierSpec("local", c[i], p[i], float(R[i])) for i in sel]
     need = _capacity(params)
-    # a margin over what the extractor requires (need): the capacity moves a little with the mark
-    specs = [s for s in specs if _local_capacity(geom, s, search) >= 1.1 * need]
+    lo, hi = params.local_band
+    # Small meshes get fewer, larger carriers before they fail: when no carrier of the band holds
+    # the payload, the larger radii the extractor searches anyway (up to 1.7 × the band's top) are
+    # tried — an uncut suspect still has them; a cut one, less often.
+    for band in ((lo, hi), (hi, search.radius_max / 1.05)):
+        sel = choose_carriers(geom, c, p, R, search, radius_band=band,
+                              separation=params.local_separation)
+        specs = [CarrierSpec("local", c[i], p[i], float(R[i])) for i in sel]
+        # a margin over what the extractor requires (need): the capacity moves with the mark
+        specs = [s for s in specs if _local_capacity(geom, s, search) >= 1.1 * need]
+        if specs:
+            break
     if not specs:
         raise MeshmarkError(
             f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
-            f"stable carrier of radius {params.local_band[0]:g}-{params.local_band[1]:g} x the "
-            f"diagonal holds {need} vertices ({params.min_bin_count} per bin); try --method global")
+            f"stable carrier of radius {lo:g}-{search.radius_max / 1.05:.3g} x the diagonal holds "
+            f"{need} vertices ({params.min_bin_count} per bin); try --method global")
     if progress:
         progress(f"embedding {len(specs)} local carriers")
     res = embed_local(V0, F, bin_bits, specs, strength=params.strength,
