@@ -31,13 +31,15 @@ from pathlib import Path
 import numpy as np
 
 from meshmark import attacks
+from meshmark.detection import detect_from
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import atomic_write, load_mesh
 from meshmark.metrics import bit_error_rate, surface_distances
 from meshmark.params import METHODS as ALL_METHODS
 from meshmark.params import Params
 from meshmark.payload import to_hex
-from meshmark.watermark import analyse, detect_from, embed_arrays, extract_arrays
+from meshmark.regions import analyse
+from meshmark.watermark import embed_arrays, extract_arrays
 
 #: The paper's models and the shared meshes standing in for them.
 PAPER_MESHES = {"Bunny": "bunny_12942v.ply", "Cow": "spot_9511v.ply", "Elephant": "elephant_12471v.ply"}

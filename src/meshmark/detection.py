@@ -1,13 +1,19 @@
-"""Reading local carriers blind: every pair fixed point of a suspect mesh, each one's bins.
+"""Detection: reading carriers blind, and deciding whether a payload is there.
+
+Two halves. The decision, for every method: :class:`Extraction` (what each region or carrier reads,
+key undone) → :func:`detect_from` (eq. 15 per reading, the exact null tail of
+:mod:`meshmark.payload`, Šidák over every reading, the stated false-positive rate) → :class:`Detection`.
+The reading of local carriers (method ``local``):
 
 The extractor does not know where the embedder put its carriers, nor at what scale: it enumerates
 every converged pair fixed point ``(c, c', R)`` the search of :func:`meshmark.carriers.find_pairs`
 finds over a band of radii relative to the suspect's own diagonal, builds each carrier
 (:func:`meshmark.carriers.local_carrier`) and reads its bins (eq. 13). A crop that leaves a carrier's
 two balls whole leaves it exactly as embedded, so it is among them. Every reading enters the
-false-positive correction of the decision (Šidák over all readings, in
-:func:`meshmark.watermark.detect_from`): a suspect with two thousand fixed points needs a correlation
-of about 0.77 (88 % of 64 bits) in one carrier at a familywise rate of 10⁻⁶.
+false-positive correction of the decision (Šidák over all readings, :func:`detect_from`): a suspect
+with two thousand fixed points would need a correlation of about 0.77 (88 % of 64 bits) in one
+carrier at a familywise rate of 10⁻⁶; reading only carriers that can hold the payload keeps it to
+tens (threshold ≈ 0.66).
 """
 
 from __future__ import annotations
@@ -18,7 +24,18 @@ import numpy as np
 
 from meshmark.carriers import LocalSearch, analysis_surface, find_pairs, geometry, local_carrier
 from meshmark.embedding import CarrierSpec, read_carrier
+from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
+from meshmark.params import Params
+from meshmark.payload import (
+    correlation,
+    familywise,
+    key_schedule,
+    null_tail_probability,
+    threshold,
+    to_hex,
+    unscramble,
+)
 
 
 def search_for(band: tuple[float, float]) -> LocalSearch:
@@ -68,3 +85,180 @@ def same_carrier(a: CarrierSpec, b: CarrierSpec, tol: float) -> bool:
     """Two local carriers at the same place and scale (centre, partner and radius within tol)."""
     return bool(np.linalg.norm(a.centre - b.centre) < tol and np.linalg.norm(a.partner - b.partner)
                 < tol and abs(a.radius - b.radius) < tol)
+
+
+# --- the decision, for every method ---------------------------------------------------------------
+
+
+def payload_bits(payload, params: Params) -> np.ndarray:
+    """The payload as ``params.n_bits`` int8 bits, checked (one-line errors)."""
+    bits = np.asarray(payload, dtype=np.int64).ravel()
+    if bits.size != params.n_bits or not np.all((bits == 0) | (bits == 1)):
+        raise MeshmarkError(f"payload must be {params.n_bits} bits of 0/1, got {bits.size} values")
+    if bits.min() == bits.max():
+        # eq. 15 has zero variance for a constant payload: it could never be detected.
+        raise MeshmarkError("payload has all bits equal: the correlation of eq. 15 cannot detect it; "
+                            "choose a payload with both 0s and 1s")
+    return bits.astype(np.int8)
+
+
+
+@dataclass(frozen=True)
+class RegionBits:
+    """The payload as read from one region, in payload order (key undone)."""
+
+    id: int
+    seed_vertex: int
+    n_vertices: int
+    bits: np.ndarray          # (N,) int8
+    erased: np.ndarray        # (N,) bool
+    margin: np.ndarray        # (N,) float, signed: >0 reads 1, ±1 at the embedding target
+    partition: int = 0        # 0: the default salient points; k > 0: an alternative count
+    kind: str = "region"      # "region" or "local"
+    centre: tuple | None = None
+    radius: float | None = None
+
+    @property
+    def erasures(self) -> int:
+        return int(self.erased.sum())
+
+
+@dataclass(frozen=True)
+class Extraction:
+    method: str
+    n_bits: int
+    regions: tuple[RegionBits, ...]
+    consensus: np.ndarray     # (N,) int8, soft majority vote over regions
+    consensus_erased: np.ndarray  # (N,) bool: no region could read this bit (reported as 0)
+
+    @property
+    def consensus_hex(self) -> str:
+        return to_hex(self.consensus)
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method, "n_bits": self.n_bits, "consensus": self.consensus_hex,
+            "consensus_erasures": int(self.consensus_erased.sum()),
+            "n_regions": len(self.regions),
+            "regions": [
+                {"id": r.id, "seed_vertex": r.seed_vertex, "n_vertices": r.n_vertices,
+                 "bits": to_hex(r.bits), "erasures": r.erasures, "partition": r.partition,
+                 "kind": r.kind}
+                for r in self.regions
+            ],
+        }
+
+
+
+@dataclass(frozen=True)
+class RegionDetection:
+    id: int
+    seed_vertex: int
+    n_vertices: int
+    bits: str
+    erasures: int
+    correlation: float
+    p_value: float            # P(an unmarked region scores at least this), this region alone
+    detected: bool
+    partition: int = 0
+    kind: str = "region"
+
+
+@dataclass(frozen=True)
+class Detection:
+    detected: bool
+    max_correlation: float
+    n_detected_regions: int
+    n_regions: int
+    threshold: float
+    false_positive_probability: float
+    consensus: str
+    regions: tuple[RegionDetection, ...]
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in (
+            "detected", "max_correlation", "n_detected_regions", "n_regions", "threshold",
+            "false_positive_probability", "consensus")}
+        d["regions"] = [r.__dict__.copy() for r in self.regions]
+        return d
+
+
+def detect_from(extraction: Extraction, payload, params: Params = Params()) -> Detection:
+    """Decide whether an extraction carries ``payload`` (eq. 15 with a stated false-positive rate).
+
+    A region is detected when, corrected for the number of regions read, the chance that an unmarked
+    mesh has any region correlating as well is at most ``params.false_positive_rate``.
+    """
+    bits = payload_bits(payload, params)
+    n_regions = max(len(extraction.regions), 1)
+    out, best_p = [], 1.0
+    for r in extraction.regions:
+        keep = ~r.erased
+        n1 = int(bits[keep].sum())
+        n0 = int(keep.sum()) - n1
+        corr = correlation(bits[keep], r.bits[keep]) if keep.any() else 0.0
+        # Exact tail under either randomness: read bits fair coins (the payload given), or payload
+        # bits fair coins (the read bits given). The second matters without a key: an unmarked
+        # region can read very unbalanced bits (say 60 ones), against which a random payload
+        # correlates far more often than fair reads would. The larger p-value is used.
+        m1 = int(r.bits[keep].sum())
+        p = max(null_tail_probability(corr, n1, n0),
+                null_tail_probability(corr, m1, int(keep.sum()) - m1)) if keep.any() else 1.0
+        best_p = min(best_p, p)
+        out.append(RegionDetection(
+            id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
+            erasures=r.erasures, correlation=corr, p_value=p,
+            detected=familywise(p, n_regions) <= params.false_positive_rate, partition=r.partition,
+            kind=r.kind,
+        ))
+    n1 = int(bits.sum())
+    tau = threshold(n1, params.n_bits - n1, n_regions, params.false_positive_rate)
+    max_corr = max((r.correlation for r in out), default=0.0)
+    fpp = familywise(best_p, n_regions)
+    # Regions of different partitions can share a seed (the same place on the mesh): count places.
+    # Local carriers have no seed: each detected one is a place of its own.
+    n_det = len({r.seed_vertex if r.kind != "local" else ("local", r.id)
+                 for r in out if r.detected})
+    consensus = extraction.consensus.copy()
+    hits = [r for r, d in zip(extraction.regions, out, strict=True) if d.detected]
+    if hits:  # vote among the regions that carry the mark, where there are such
+        votes = sum(np.where(r.erased, 0.0, np.clip(r.margin, -1.0, 1.0)) for r in hits)
+        read = np.any([~r.erased for r in hits], axis=0)
+        consensus = np.where(read, votes > 0, consensus).astype(np.int8)
+    return Detection(
+        detected=n_det > 0, max_correlation=float(max_corr), n_detected_regions=n_det,
+        n_regions=len(out), threshold=tau, false_positive_probability=fpp,
+        consensus=to_hex(consensus), regions=tuple(out),
+    )
+
+
+
+def local_extraction(found, key, params: Params) -> Extraction:
+    """The extraction of a list of :class:`meshmark.detection.LocalReading` under ``key``: the
+    search does not depend on the key, so many keys can be tried on one search."""
+    _, perm = key_schedule(key, params.n_bits)
+    out, energy = [], []
+    for f in found:
+        r = f.reading
+        erased = r.erased[perm]
+        bits = np.where(erased, 0, unscramble(r.bits, key)).astype(np.int8)
+        margin = unscramble(r.margin, key, signed=True)
+        out.append(RegionBits(id=len(out), seed_vertex=-1, n_vertices=f.n_vertices, bits=bits,
+                              erased=erased, margin=margin, kind="local",
+                              centre=tuple(map(float, f.spec.centre)), radius=float(f.spec.radius)))
+        # mark energy: the share of read bins at ≥ 0.9 of the target margin. The embedding puts
+        # every bin there; unmarked carriers, measured on a 10k-vertex bumpy sphere (32 bits, 850
+        # carriers), reach at most 0.86.
+        energy.append(float((np.abs(margin[~erased]) >= 0.9).mean()) if (~erased).any() else 0.0)
+    # The consensus (payload unknown) is voted by the carriers that read like marked ones — or the
+    # single most marked-looking one — not by the hundreds of unmarked ones, whose bins read noise.
+    votes = np.zeros(params.n_bits)
+    seen = np.zeros(params.n_bits, dtype=bool)
+    if out:
+        energy = np.asarray(energy)
+        voters = np.flatnonzero(energy >= 0.95)
+        for i in voters if voters.size else [int(np.argmax(energy))]:
+            votes += np.where(out[i].erased, 0.0, np.clip(out[i].margin, -1.0, 1.0))
+            seen |= ~out[i].erased
+    return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
+                      consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)

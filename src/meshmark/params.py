@@ -35,7 +35,7 @@ class Params:
     saliency : extra keyword arguments for :func:`meshmark.saliency.salient_points` (e.g. ``t``, ``k``),
         as a tuple of (name, value) pairs so that the dataclass stays hashable.
     centre : "centroid" (weighted centroid of the region, the default), "seed" (the salient vertex) or
-        "anchor" (the continuous ADF-weighted peak position, see ``watermark._anchors``). Measured with
+        "anchor" (the continuous ADF-weighted peak position, see ``regions._anchors``). Measured with
         ``meshmark bench --quick`` after switching this default: "anchor" reads smoothing better (6/6
         regions on all three meshes against 3–5/6) and cropping about as well, but its maximum
         displacement reaches 0.28 % of the diagonal on the paper meshes (0.4 % on bunny_npm, over the
@@ -43,13 +43,13 @@ class Params:
         90/90), so it is not the default.
     weighting : "area" (bin statistics weighted by vertex area) or "count" (Cho's plain mean).
     analysis_smoothing : the salient points, regions and weights are found on the mesh smoothed by one
-        implicit heat step of length this × √area (see :func:`meshmark.watermark.analysis_positions`);
+        implicit heat step of length this × √area (see :func:`meshmark.regions.analysis_positions`);
         the bins are read on the real positions. 0 disables.
     boundary_taper : vertices weigh ``clip((d2 − d1) / h, 0, 1)`` with d1, d2 the geodesic distances to
         the nearest and second-nearest seed and h this fraction of the region's mean d1, so that
         vertices that change region under small perturbations carry no weight; 0 disables.
     anchor_radius : radius (× √area) of the neighbourhood whose ADF-weighted centroid stands in for a
-        salient vertex in the taper (see :func:`meshmark.watermark._anchors`); 0 uses the vertex.
+        salient vertex in the taper (see :func:`meshmark.regions._anchors`); 0 uses the vertex.
     range_quantiles : (lo, hi): ρ_min is the weighted mean of the lowest ``lo`` of the weight mass of
         the region's norms, ρ_max that of the highest ``1 − hi`` (tail means, continuous in the
         weights); (0, 1) is the paper's min/max.
@@ -133,6 +133,11 @@ class Params:
             raise MeshmarkError(f"local separation must be >= 0, not {self.local_separation}")
         if self.n_regions is not None and self.n_regions < 1:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
+
+    @property
+    def min_capacity(self) -> int:
+        """Effective vertices a region or carrier needs to be marked: ``n_bits × min_bin_count``."""
+        return self.n_bits * self.min_bin_count
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated). Changing the method without giving a

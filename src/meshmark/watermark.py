@@ -1,6 +1,12 @@
-"""Embed, extract and detect: Cho's histogram mark in every salient-point region (the paper's §II.B).
+"""Embed, extract and detect — the front for every method.
 
-Pipeline (the same on both sides, so extraction is blind):
+``method="local"`` chooses local carriers (:mod:`meshmark.carriers`), embeds them jointly
+(:mod:`meshmark.embedding`) and verifies with the blind reader (:mod:`meshmark.detection`); the
+functions of this module route it there. What follows is the paper's method (and Cho's global one),
+whose regions live in :mod:`meshmark.regions` and whose closed-loop embedding is here; the decision
+for every method is :func:`meshmark.detection.detect_from`.
+
+Pipeline of the salient method, the paper's §II.B (the same on both sides, so extraction is blind):
 
 1. salient points (ADF maxima, :mod:`meshmark.saliency`) → geodesic Voronoi regions
    (:mod:`meshmark.regions`); for ``method="global"`` (Cho et al. 2007) one region, the whole mesh;
@@ -56,278 +62,39 @@ regions, centres and norm ranges the embedder used, to a fraction of a bin width
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.sparse as sp
 
-from meshmark.carriers import (
-    analysis_surface,
-    choose_carriers,
-    find_pairs,
-    geometry,
-    local_carrier,
-    tail_mean,
+from meshmark.carriers import analysis_surface, choose_carriers, find_pairs, geometry, local_carrier
+from meshmark.detection import (
+    Detection,
+    Extraction,
+    RegionBits,
+    detect_from,
+    local_extraction,
+    payload_bits,
+    read_local,
+    same_carrier,
+    search_for,
 )
-from meshmark.detection import read_local, same_carrier, search_for
 from meshmark.embedding import CarrierSpec, embed_local
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
 from meshmark.mesh import check_arrays
 from meshmark.params import Params
-from meshmark.payload import (
-    correlation,
-    familywise,
-    key_schedule,
-    null_tail_probability,
-    scramble,
-    threshold,
-    to_hex,
-    unscramble,
+from meshmark.payload import key_schedule, scramble, to_hex, unscramble
+from meshmark.regions import (
+    Progress,
+    Region,
+    _centroid,
+    _norm_range,
+    analyse,
+    analyse_partitions,
 )
-from meshmark.regions import voronoi_regions
-from meshmark.saliency import DEFAULT_N_POINTS, salient_points
-from meshmark.spectral import cotan_stiffness, lumped_mass
 
-Progress = Callable[[str], None] | None
-
-
-# --- the geometry both sides agree on --------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Region:
-    """One carrier of the payload: its vertices, their weights, seed, centre and norm range."""
-
-    id: int
-    seed_vertex: int          # −1 for the global method
-    vertices: np.ndarray      # (r,) vertex indices
-    weights: np.ndarray       # (r,) weight of each vertex in the centre and the bin statistics
-    centre: np.ndarray        # (3,)
-    rho_range: tuple[float, float]
-
-    @property
-    def capacity(self) -> float:
-        """Effective number of vertices, Kish's (Σw)²/Σw² (the count for equal weights)."""
-        w = self.weights
-        return float(w.sum() ** 2 / (w * w).sum()) if w.size and (w * w).sum() > 0 else 0.0
-
-
-def _base_weights(S, F, params: Params) -> np.ndarray:
-    """Per-vertex weight of the bin statistics: 1 (Cho's count) or the vertex's lumped area (eq. 2)
-    on the analysis positions S, divided by the mean area (scale-free). Area makes a bin's mean a
-    statistic of the surface rather than of its sampling, which is what survives re-meshing; taken
-    on S, it does not see the embedding's own ripples."""
-    if params.weighting == "count":
-        return np.ones(len(S))
-    a = np.asarray(lumped_mass(S, F).diagonal(), dtype=np.float64)
-    return a / a[a > 0].mean()
-
-
-def analysis_positions(V, F, params: Params = Params()) -> np.ndarray:
-    """The positions the region geometry is computed on: one implicit heat-flow step.
-
-    ``(D − t·Q) S = D V`` with Q, D of eq. 2–3 and ``t = (s·√area)²``, s = ``params.analysis_smoothing``.
-    Embedding adds radial ripples at the scale of a bin width (about one edge); seen through them,
-    Fast Marching distances, Voronoi boundaries and ADF maxima all shift a little, and a region whose
-    membership changes reads wrong bits. The smoothed surface hardly sees the ripples (nor 0.1 % noise),
-    so the salient points, regions and weights found on it are the same before and after embedding.
-    The bins themselves are always read on the real positions. ``s = 0`` returns V unchanged.
-    """
-    if params.analysis_smoothing <= 0:
-        return V
-    from scipy.sparse.linalg import factorized
-
-    Q = cotan_stiffness(V, F)
-    D = lumped_mass(V, F)
-    area = float(D.diagonal().sum())
-    t = (params.analysis_smoothing**2) * area
-    d = D.diagonal()
-    # Unreferenced vertices have no mass and no stiffness: keep them fixed (identity rows).
-    free = d > 0
-    A = (D - t * Q + sp.diags(np.where(free, 0.0, 1.0))).tocsc()
-    solve = factorized(A)
-    rhs = V * np.where(free, d, 1.0)[:, None]
-    return np.column_stack([solve(rhs[:, j]) for j in range(3)])
-
-
-def _anchors(S, points, area: float, params: Params) -> np.ndarray:
-    """A continuous stand-in for each salient vertex: the ADF-weighted centroid of its near-maximal
-    neighbourhood.
-
-    The ADF maximum can hop to a neighbouring vertex when the mesh is perturbed slightly (seen after
-    embedding alone), and every distance to the seed hops with it. The anchor
-    ``Σ w_v S_v / Σ w_v`` over the vertices within ``anchor_radius·√area`` of the seed, with
-    ``w_v = max(0, f_v − (f_max − Δ))²`` and Δ 5 % of the ADF spread in that ball, moves continuously
-    instead: two near-equal maxima both carry weight whichever one wins.
-    """
-    from scipy.spatial import cKDTree
-
-    out = points.positions.copy()
-    r = params.anchor_radius * np.sqrt(area)
-    if r <= 0:
-        return out
-    tree = cKDTree(S)
-    f = points.field
-    for i, seed in enumerate(points.indices):
-        ball = np.asarray(tree.query_ball_point(S[seed], r), dtype=np.int64)
-        fb = f[ball]
-        top = fb.max()
-        delta = 0.05 * (top - fb.min())
-        w = np.maximum(0.0, fb - (top - delta)) ** 2
-        if w.sum() > 0:
-            out[i] = (S[ball] * w[:, None]).sum(0) / w.sum()
-    return out
-
-
-def _boundary_taper(S, regions, anchors, params: Params) -> np.ndarray:
-    """Per-vertex weight in [0, 1] that fades to 0 towards the region boundary.
-
-    ``clip((e2 − e_own) / h, 0, 1)``: e_own is the Euclidean distance to the vertex's own seed, e2 the
-    smallest to any other seed, h = ``boundary_taper`` × the region's mean e_own. A vertex that can
-    change region under a small perturbation has e2 ≈ e_own and weighs ~0 on both sides, so the centre
-    and the bin statistics do not jump when the boundary moves. Euclidean rather than geodesic gaps:
-    they change only by the vertices' own displacement, while Fast Marching distances (and so the
-    geodesic gap) also change with the numerical error of the march on the perturbed triangles —
-    measured on the bunny, geodesic-gap weights moved by up to 0.17 after embedding alone and the
-    centroid by up to a bin width. Vertices Euclidean-nearer another seed than their own (possible on
-    curved shapes) weigh 0.
-    """
-    n, seeds = len(S), regions.seeds
-    if len(seeds) < 2 or params.boundary_taper <= 0:
-        return np.ones(n)
-    e = np.linalg.norm(S[:, None, :] - anchors[None, :, :], axis=2)  # (n, p)
-    label = np.maximum(regions.label, 0)
-    own = e[np.arange(n), label]
-    e[np.arange(n), label] = np.inf
-    gap = e.min(axis=1) - own
-    mean_own = np.bincount(label, weights=own, minlength=len(seeds)) / np.maximum(
-        np.bincount(label, minlength=len(seeds)), 1)
-    h = params.boundary_taper * mean_own[label]
-    taper = np.clip(gap / np.where(h > 0, h, 1.0), 0.0, 1.0)
-    return np.where(regions.label >= 0, taper, 0.0)
-
-
-def _centroid(P, w):
-    total = w.sum()
-    return (P * w[:, None]).sum(0) / total if total > 0 else P.mean(0)
-
-
-def _norm_range(P, w, centre, params: Params) -> tuple[float, float]:
-    """ρ_min, ρ_max of eq. 7–8.
-
-    ρ_min is the smallest norm of a vertex of positive weight (the paper's min; near the region
-    centre all weights are 1, so it is stable, and ρ̃ = 0 is a fixed point of the in-bin map).
-    ρ_max is the weighted mean of the top ``1 − range_quantiles[1]`` of the weight mass — the paper's
-    max when that fraction is 0. The max sits on the region boundary, where vertices come and go; the
-    tail mean moves continuously instead.
-    """
-    rho = np.linalg.norm(P - centre, axis=1)
-    lo_q, hi_q = params.range_quantiles
-    pos = w > 0
-    rho, w = rho[pos], w[pos]
-    a = float(rho.min()) if lo_q <= 0 else tail_mean(rho, w, lo_q, upper=False)
-    b = float(rho.max()) if hi_q >= 1 else tail_mean(rho, w, 1.0 - hi_q, upper=True)
-    return a, b
-
-
-def _centre_and_range(V, idx, w, seed, params: Params):
-    centre = V[seed].copy() if params.centre == "seed" and seed >= 0 else _centroid(V[idx], w)
-    return centre, _norm_range(V[idx], w, centre, params)
-
-
-def _n_regions(n_vertices: int, params: Params) -> int:
-    if params.n_regions is not None:
-        return params.n_regions
-    # Small meshes get fewer, larger regions: each should hold ~3× the vertices a full payload
-    # needs, or its bins are too sparse to carry bits.
-    return int(np.clip(n_vertices // (3 * _capacity(params)), 1, DEFAULT_N_POINTS))
-
-
-def _partition(V, F, S, points, base, params: Params) -> tuple[Region, ...]:
-    """Regions of the geodesic Voronoi diagram of ``points`` (found on S), measured on V."""
-    regions = voronoi_regions(S, F, points.indices)
-    area = float(lumped_mass(S, F).diagonal().sum())
-    anchors = _anchors(S, points, area, params)
-    taper = _boundary_taper(S, regions, anchors, params)
-    return _measure(V, list(regions.vertices), [int(x) for x in regions.seeds], base, taper, params,
-                    anchors=anchors)
-
-
-def _measure(V, groups, seeds, base, taper, params: Params, anchors=None) -> tuple[Region, ...]:
-    out = []
-    for i, (idx, seed) in enumerate(zip(groups, seeds, strict=True)):
-        idx = np.asarray(idx, dtype=np.int64)
-        w = base[idx] * taper[idx]
-        if idx.size < 2 or not w.sum() > 0:
-            continue
-        if params.centre == "anchor" and anchors is not None:
-            centre = anchors[i].copy()
-            rng = _norm_range(V[idx], w, centre, params)
-        else:
-            centre, rng = _centre_and_range(V, idx, w, seed, params)
-        if rng[1] <= rng[0]:
-            continue
-        out.append(Region(id=i, seed_vertex=seed, vertices=idx, weights=w, centre=centre,
-                          rho_range=rng))
-    return tuple(out)
-
-
-def _prefix(points, n: int):
-    return replace(points, indices=points.indices[:n], adf=points.adf[:n],
-                   positions=points.positions[:n], persistence=points.persistence[:n])
-
-
-def analyse_partitions(V, F, params: Params = Params(), *, counts=None,
-                       progress: Progress = None) -> list[tuple[Region, ...]]:
-    """The regions of a mesh for several numbers of salient points (one eigen-solve).
-
-    The first partition uses the default count (:func:`analyse`); the others the top ``n`` points
-    for each ``n`` in ``counts``. Salient points are selected greedily by persistence, so the top
-    ``n`` of a larger selection are the selection of ``n``.
-    """
-    V, F = check_arrays(V, F)
-    referenced = np.unique(F)
-    if params.method == "global":
-        base = _base_weights(V, F, params)
-        return [_measure(V, [referenced], [-1], base, np.ones(len(V)), params)]
-    S = analysis_positions(V, F, params)
-    base = _base_weights(S, F, params)
-    n0 = _n_regions(referenced.size, params)
-    counts = [n for n in (counts or []) if n != n0]
-    if progress:
-        progress("salient points")
-    kwargs = dict(params.saliency)
-    kwargs["n_points"] = max([n0, *counts])
-    points = salient_points(S, F, **kwargs)
-    if progress:
-        progress("geodesic regions")
-    parts = [_partition(V, F, S, _prefix(points, n0), base, params)]
-    for n in counts:
-        if n <= len(points.indices):
-            parts.append(_partition(V, F, S, _prefix(points, n), base, params))
-    return parts
-
-
-def analyse(V, F, params: Params = Params(), *, progress: Progress = None) -> tuple[Region, ...]:
-    """The regions, weights, centres and norm ranges of a mesh — what embedding and extraction share.
-
-    Parameters
-    ----------
-    V : (n, 3) float — vertex positions.
-    F : (m, 3) int — triangles.
-    params : Params — method and detector settings.
-
-    Returns
-    -------
-    tuple of Region — in seed order (the detector's order), ids 0, 1, …
-    """
-    return analyse_partitions(V, F, params, progress=progress)[0]
-
-
-def _capacity(params: Params) -> int:
-    return params.n_bits * params.min_bin_count
+__all__ = ["Detection", "EmbedReport", "Extraction", "Region", "analyse", "detect", "detect_arrays",
+           "detect_from", "embed", "embed_arrays", "extract", "extract_arrays", "local_extraction"]
 
 
 def _read_region(V, region: Region, params: Params) -> tuple[BinReading, Region]:
@@ -374,7 +141,7 @@ def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
     """
     V = V0.copy()
     for region in regions:
-        if region.capacity < _capacity(params):
+        if region.capacity < params.min_capacity:
             continue
         P = V0[region.vertices]
         centre, rng = region.centre, region.rho_range
@@ -474,17 +241,6 @@ class EmbedReport:
         }
 
 
-def _bits_array(payload, params: Params) -> np.ndarray:
-    bits = np.asarray(payload, dtype=np.int64).ravel()
-    if bits.size != params.n_bits or not np.all((bits == 0) | (bits == 1)):
-        raise MeshmarkError(f"payload must be {params.n_bits} bits of 0/1, got {bits.size} values")
-    if bits.min() == bits.max():
-        # eq. 15 has zero variance for a constant payload: it could never be detected.
-        raise MeshmarkError("payload has all bits equal: the correlation of eq. 15 cannot detect it; "
-                            "choose a payload with both 0s and 1s")
-    return bits.astype(np.int8)
-
-
 def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
                  progress: Progress = None) -> tuple[np.ndarray, EmbedReport]:
     """Watermark vertex positions (the paper's embedding, §II.B.3).
@@ -503,16 +259,16 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     report : EmbedReport
     """
     V0, F = check_arrays(V, F)
-    bits = _bits_array(payload, params)
+    bits = payload_bits(payload, params)
     bin_bits = scramble(bits, key)
     if params.method == "local":
         return _embed_local(V0, F, bits, bin_bits, key, params, progress)
     regions = analyse(V0, F, params, progress=progress)
-    if not any(r.capacity >= _capacity(params) for r in regions):
+    if not any(r.capacity >= params.min_capacity for r in regions):
         biggest = max((r.vertices.size for r in regions), default=0)
         raise MeshmarkError(
             f"mesh too small to hold {params.n_bits} bits: its largest region has {biggest} vertices, "
-            f"a region needs at least {_capacity(params)} ({params.min_bin_count} per bin)"
+            f"a region needs at least {params.min_capacity} ({params.min_bin_count} per bin)"
         )
     boost = _Boosts(radius=0.05 * float(np.linalg.norm(V0.max(0) - V0.min(0))), n_bits=params.n_bits)
     best = None  # (errors, passes, marked, found, readings): the pass to keep
@@ -526,7 +282,7 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
         readings, found = _read_all(marked, F, found, params)
         errors = 0
         for reg, r in zip(found, readings, strict=True):
-            if reg.capacity < _capacity(params):
+            if reg.capacity < params.min_capacity:
                 continue
             # Bins read wrong, or right by less than 0.7 of the target margin, get a stronger push
             # next pass (informed embedding): the geometry found on the marked mesh differs a little
@@ -553,7 +309,7 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
         ok = ~r.erased & (r.bits == bin_bits)
         reports.append(RegionReport(
             id=reg.id, seed_vertex=reg.seed_vertex, n_vertices=int(reg.vertices.size),
-            marked=bool(reg.capacity >= _capacity(params)),
+            marked=bool(reg.capacity >= params.min_capacity),
             bits_read_back=int(ok.sum()), erasures=r.n_erasures,
             errors=int((~r.erased & (r.bits != bin_bits)).sum()),
         ))
@@ -573,52 +329,6 @@ def _read_all(V, F, regions, params: Params) -> tuple[list[BinReading], tuple[Re
 
 
 # --- extraction and detection ------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class RegionBits:
-    """The payload as read from one region, in payload order (key undone)."""
-
-    id: int
-    seed_vertex: int
-    n_vertices: int
-    bits: np.ndarray          # (N,) int8
-    erased: np.ndarray        # (N,) bool
-    margin: np.ndarray        # (N,) float, signed: >0 reads 1, ±1 at the embedding target
-    partition: int = 0        # 0: the default salient points; k > 0: an alternative count
-    kind: str = "region"      # "region" or "local"
-    centre: tuple | None = None
-    radius: float | None = None
-
-    @property
-    def erasures(self) -> int:
-        return int(self.erased.sum())
-
-
-@dataclass(frozen=True)
-class Extraction:
-    method: str
-    n_bits: int
-    regions: tuple[RegionBits, ...]
-    consensus: np.ndarray     # (N,) int8, soft majority vote over regions
-    consensus_erased: np.ndarray  # (N,) bool: no region could read this bit (reported as 0)
-
-    @property
-    def consensus_hex(self) -> str:
-        return to_hex(self.consensus)
-
-    def to_dict(self) -> dict:
-        return {
-            "method": self.method, "n_bits": self.n_bits, "consensus": self.consensus_hex,
-            "consensus_erasures": int(self.consensus_erased.sum()),
-            "n_regions": len(self.regions),
-            "regions": [
-                {"id": r.id, "seed_vertex": r.seed_vertex, "n_vertices": r.n_vertices,
-                 "bits": to_hex(r.bits), "erasures": r.erasures, "partition": r.partition,
-                 "kind": r.kind}
-                for r in self.regions
-            ],
-        }
 
 
 def _same_region(a: Region, b: Region) -> bool:
@@ -666,88 +376,6 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
                       consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
 
 
-@dataclass(frozen=True)
-class RegionDetection:
-    id: int
-    seed_vertex: int
-    n_vertices: int
-    bits: str
-    erasures: int
-    correlation: float
-    p_value: float            # P(an unmarked region scores at least this), this region alone
-    detected: bool
-    partition: int = 0
-    kind: str = "region"
-
-
-@dataclass(frozen=True)
-class Detection:
-    detected: bool
-    max_correlation: float
-    n_detected_regions: int
-    n_regions: int
-    threshold: float
-    false_positive_probability: float
-    consensus: str
-    regions: tuple[RegionDetection, ...]
-
-    def to_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in (
-            "detected", "max_correlation", "n_detected_regions", "n_regions", "threshold",
-            "false_positive_probability", "consensus")}
-        d["regions"] = [r.__dict__.copy() for r in self.regions]
-        return d
-
-
-def detect_from(extraction: Extraction, payload, params: Params = Params()) -> Detection:
-    """Decide whether an extraction carries ``payload`` (eq. 15 with a stated false-positive rate).
-
-    A region is detected when, corrected for the number of regions read, the chance that an unmarked
-    mesh has any region correlating as well is at most ``params.false_positive_rate``.
-    """
-    bits = _bits_array(payload, params)
-    n_regions = max(len(extraction.regions), 1)
-    out, best_p = [], 1.0
-    for r in extraction.regions:
-        keep = ~r.erased
-        n1 = int(bits[keep].sum())
-        n0 = int(keep.sum()) - n1
-        corr = correlation(bits[keep], r.bits[keep]) if keep.any() else 0.0
-        # Exact tail under either randomness: read bits fair coins (the payload given), or payload
-        # bits fair coins (the read bits given). The second matters without a key: an unmarked
-        # region can read very unbalanced bits (say 60 ones), against which a random payload
-        # correlates far more often than fair reads would. The larger p-value is used.
-        m1 = int(r.bits[keep].sum())
-        p = max(null_tail_probability(corr, n1, n0),
-                null_tail_probability(corr, m1, int(keep.sum()) - m1)) if keep.any() else 1.0
-        best_p = min(best_p, p)
-        out.append(RegionDetection(
-            id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
-            erasures=r.erasures, correlation=corr, p_value=p,
-            detected=familywise(p, n_regions) <= params.false_positive_rate, partition=r.partition,
-            kind=r.kind,
-        ))
-    n1 = int(bits.sum())
-    tau = threshold(n1, params.n_bits - n1, n_regions, params.false_positive_rate)
-    max_corr = max((r.correlation for r in out), default=0.0)
-    fpp = familywise(best_p, n_regions)
-    # Regions of different partitions can share a seed (the same place on the mesh): count places.
-    # Local carriers have no seed: each detected one is a place of its own.
-    n_det = len({r.seed_vertex if r.kind != "local" else ("local", r.id)
-                 for r in out if r.detected})
-    consensus = extraction.consensus.copy()
-    hits = [r for r, d in zip(extraction.regions, out, strict=True) if d.detected]
-    if hits:  # vote among the regions that carry the mark, where there are such
-        votes = sum(np.where(r.erased, 0.0, np.clip(r.margin, -1.0, 1.0)) for r in hits)
-        read = np.any([~r.erased for r in hits], axis=0)
-        consensus = np.where(read, votes > 0, consensus).astype(np.int8)
-    return Detection(
-        detected=n_det > 0, max_correlation=float(max_corr), n_detected_regions=n_det,
-        n_regions=len(out), threshold=tau, false_positive_probability=fpp,
-        consensus=to_hex(consensus), regions=tuple(out),
-    )
-
-
 def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
                   progress: Progress = None) -> Detection:
     return detect_from(extract_arrays(V, F, key=key, params=params, progress=progress), payload,
@@ -766,7 +394,7 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
     if progress:
         progress("finding local carriers")
     c, p, R = find_pairs(geom, search)
-    need = _capacity(params)
+    need = params.min_capacity
     lo, hi = params.local_band
     # Small meshes get fewer, larger carriers before they fail: when no carrier of the band holds
     # the payload, the larger radii the extractor searches anyway (up to 1.7 × the band's top) are
@@ -842,39 +470,8 @@ def _extract_local(V, F, key, params: Params, progress: Progress) -> Extraction:
     found = read_local(V, F, params.n_bits, search_for(params.local_band),
                        min_count=params.min_bin_count, variant=params.variant,
                        strength=params.strength, range_quantiles=params.range_quantiles,
-                       smoothing=params.local_smoothing, min_capacity=_capacity(params))
+                       smoothing=params.local_smoothing, min_capacity=params.min_capacity)
     return local_extraction(found, key, params)
-
-
-def local_extraction(found, key, params: Params) -> Extraction:
-    """The extraction of a list of :class:`meshmark.detection.LocalReading` under ``key``: the
-    search does not depend on the key, so many keys can be tried on one search."""
-    _, perm = key_schedule(key, params.n_bits)
-    out, energy = [], []
-    for f in found:
-        r = f.reading
-        erased = r.erased[perm]
-        bits = np.where(erased, 0, unscramble(r.bits, key)).astype(np.int8)
-        margin = unscramble(r.margin, key, signed=True)
-        out.append(RegionBits(id=len(out), seed_vertex=-1, n_vertices=f.n_vertices, bits=bits,
-                              erased=erased, margin=margin, kind="local",
-                              centre=tuple(map(float, f.spec.centre)), radius=float(f.spec.radius)))
-        # mark energy: the share of read bins at ≥ 0.9 of the target margin. The embedding puts
-        # every bin there; unmarked carriers, measured on a 10k-vertex bumpy sphere (32 bits, 850
-        # carriers), reach at most 0.86.
-        energy.append(float((np.abs(margin[~erased]) >= 0.9).mean()) if (~erased).any() else 0.0)
-    # The consensus (payload unknown) is voted by the carriers that read like marked ones — or the
-    # single most marked-looking one — not by the hundreds of unmarked ones, whose bins read noise.
-    votes = np.zeros(params.n_bits)
-    seen = np.zeros(params.n_bits, dtype=bool)
-    if out:
-        energy = np.asarray(energy)
-        voters = np.flatnonzero(energy >= 0.95)
-        for i in voters if voters.size else [int(np.argmax(energy))]:
-            votes += np.where(out[i].erased, 0.0, np.clip(out[i].margin, -1.0, 1.0))
-            seen |= ~out[i].erased
-    return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
-                      consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
 
 
 # --- Mesh-level API ------------------------------------------------------------------------------
