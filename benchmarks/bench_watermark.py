@@ -43,7 +43,7 @@ def main() -> None:
     for name in names:
         mesh = load_mesh(SHARED / f"{name}.ply")
         V, F = mesh.vertices, mesh.faces
-        for method in ("salient", "global"):
+        for method in ("salient", "global", "local"):
             params = Params(method=method)
             t = time.perf_counter()
             V1, rep = embed_arrays(V, F, payload, params=params)
@@ -52,12 +52,15 @@ def main() -> None:
             ext = extract_arrays(V1, F, params=params)
             t_extract = time.perf_counter() - t
             det = detect_from(ext, payload, params)
+            # local: the minimum over the carriers found marked, not over every fixed point read
+            shown = [r.correlation for r in det.regions
+                     if r.partition == 0 and (method != "local" or r.detected)]
             hd = surface_distances(V, F, V1, F, n_samples=100_000).hausdorff_relative
             print(f"{name:16} {len(V):7d} {method:8} {rep.n_regions:7d} {rep.passes:6d} "
                   f"{sum(r.erasures for r in rep.regions):6d} {sum(r.errors for r in rep.regions):6d} "
                   f"{100 * rep.max_displacement / rep.bbox_diagonal:8.3f} {100 * hd:7.3f} "
                   f"{t_embed:8.2f} {t_extract:9.2f} "
-                  f"{min(r.correlation for r in det.regions if r.partition == 0):8.2f}")
+                  f"{min(shown, default=float('nan')):8.2f}")
 
 
 if __name__ == "__main__":

@@ -206,6 +206,11 @@ def test_embed_and_detect_local_on_a_real_mesh(tmp_path, capsys):
     assert main(["detect", str(rst), "--payload", PAYLOAD, "--key", "k", "--method", "local",
                  "--quiet"]) == 0
     capsys.readouterr()
+    # 0.1 % noise keeps it (bench --quick: correlation 0.90 on spot)
+    noisy = tmp_path / "noisy.ply"
+    assert main(["attack", str(out), str(noisy), "--noise", "0.1", "--seed", "3", "--quiet"]) == 0
+    assert main(["detect", str(noisy), "--payload", PAYLOAD, "--key", "k", "--method", "local",
+                 "--quiet"]) == 0
     # the unmarked original is not detected (exit 1)
     assert main(["detect", str(src), "--payload", PAYLOAD, "--key", "k", "--method", "local",
                  "--quiet"]) == 1
