@@ -269,14 +269,15 @@ def _signed_margins(reading: BinReading, bin_bits) -> np.ndarray:
 
 def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, variant: str = "mean",
                 gamma: float = 1.0, beta: float = 1.0, taper_start: float = 0.7,
-                range_quantiles=(0.02, 0.9), smoothing: float = 1.0, max_steps: int = 10,
-                accept: float = 0.5, rounds: int = 3, eps: float = 0.02,
+                range_quantiles=(0.02, 0.9), smoothing: float = 1.0, max_steps: int = 14,
+                accept: float = 0.5, rounds: int = 3, eps: float = 0.02, damping: float = 0.7,
                 holds: bool = False) -> LocalEmbedding:
     """Write ``bin_bits`` into every local carrier of ``specs`` jointly (module doc).
 
     Steps: measure every carrier on the current positions (pair fixed point re-solved), stop when
     every readable bin of every carrier reads its bit with margin ≥ 0.95, else push the bins still
-    short (Cho's power map), hold every ball mean, solve one joint step, repeat (``max_steps``).
+    short (Cho's power map), solve one joint step and take ``damping`` of it (optionally with the
+    linearised ``holds``), repeat (``max_steps``).
     A carrier whose bins do not all reach ``accept`` by then (its fixed point drifts, or its
     demands conflict with its neighbours') is dropped and the others are marked again from the
     original positions, so that no distortion is spent on a carrier nobody will read (``rounds``).
@@ -321,7 +322,10 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                     rows += [hold_rows(geom, s.centre, s.radius, taper_start),
                              hold_rows(geom, s.partner, beta * s.radius, taper_start),
                              axis_rows(geom, car, taper_start), range_rows(V, car, range_quantiles)]
-            V = V + solve_step(len(V), pushes, rows, eps=eps)
+            # a damped step: overlapping carriers' full steps overshoot each other and can cycle
+            # (measured on bunny and spot: full steps left 1 of 4 and 2 of 5 carriers unconverged
+            # after 10 steps, 0.7 × the step none)
+            V = V + damping * solve_step(len(V), pushes, rows, eps=eps)
             total_steps += 1
         ok = [w >= accept for w in worst]
         result = LocalEmbedding(
