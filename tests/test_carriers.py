@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import trimesh
 from scipy.spatial.transform import Rotation
+from shapes import bumpy, icosphere
 
 from meshmark import attacks
 from meshmark.carriers import (
@@ -22,23 +22,6 @@ from meshmark.carriers import (
     tail_weights,
 )
 from meshmark.errors import MeshmarkError
-
-
-def icosphere(sub=4):
-    m = trimesh.creation.icosphere(subdivisions=sub)
-    return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
-
-
-def bumpy(sub=4, seed=3):
-    """A sphere with a dozen random Gaussian bumps: many distinct mean-shift modes."""
-    V, F = icosphere(sub)
-    rng = np.random.default_rng(seed)
-    dirs = rng.normal(size=(12, 3))
-    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
-    amp = rng.uniform(0.15, 0.35, 12)
-    r = 1 + sum(a * np.exp(-np.sum((V - d) ** 2, 1) / (2 * 0.2**2)) for a, d in zip(amp, dirs,
-                                                                                    strict=True))
-    return V * r[:, None], F
 
 
 def test_geometry_areas_and_normals_on_the_sphere():

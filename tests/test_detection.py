@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
+from shapes import bumpy
 
 from meshmark import attacks
 from meshmark.carriers import analysis_surface, ball, geometry
@@ -26,21 +27,9 @@ PARAMS = Params(method="local", n_bits=32, local_band=(0.1, 0.25))
 KEY = "test-key"
 
 
-def bumpy(sub=5, seed=5, n=12):
-    m = trimesh.creation.icosphere(subdivisions=sub)
-    V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
-    rng = np.random.default_rng(seed)
-    dirs = rng.normal(size=(n, 3))
-    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
-    amp = rng.uniform(0.15, 0.35, n)
-    r = 1 + sum(a * np.exp(-np.sum((V - d) ** 2, 1) / (2 * 0.2**2)) for a, d in zip(amp, dirs,
-                                                                                    strict=True))
-    return V * r[:, None], F
-
-
 @pytest.fixture(scope="module")
 def marked():
-    V, F = bumpy()
+    V, F = bumpy(5, seed=5)
     bits = np.random.default_rng(7).integers(0, 2, 32)
     W, report = embed_arrays(V, F, bits, key=KEY, params=PARAMS)
     return V, F, W, bits, report

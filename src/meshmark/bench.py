@@ -35,8 +35,7 @@ from meshmark.detection import detect_from
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import atomic_write, load_mesh
 from meshmark.metrics import bit_error_rate, surface_distances
-from meshmark.params import METHODS as ALL_METHODS
-from meshmark.params import Params
+from meshmark.params import METHODS, Params
 from meshmark.payload import to_hex
 from meshmark.regions import analyse
 from meshmark.watermark import embed_arrays, extract_arrays
@@ -66,7 +65,6 @@ PAPER_TABLE_III = {
 CROP_PLANES = 5
 
 TABLE_ATTACKS = ("none", "rst", "smoothing", "noise", "simplification", "cropping")
-METHODS = ALL_METHODS  # every method of meshmark.params, the local one included
 
 
 @dataclass(frozen=True)

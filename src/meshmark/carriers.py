@@ -131,9 +131,9 @@ def analysis_surface(V, F, smoothing: float = 1.0) -> np.ndarray:
     crop changes S only near the cut, decaying ring by ring. Unit mass makes the step length about
     λ vertex areas, i.e. it smooths at the sampling scale: it removes the vertex-level ripples an
     embedding adds (Cho's bins are narrower than an edge) and leaves shapes at the carriers' scale
-    (tens of edges) alone. Measured (benchmarks/bench_crop.py and the embedding's convergence, see
-    :mod:`meshmark.embedding`): on the raw positions, the ripples changed the lumped areas and the
-    mean normals enough to move a carrier's origin by 0.1–0.9 of a bin width per embedding step.
+    (tens of edges) alone. Measured with prototype scripts (docs/crop-carriers.md): on the raw
+    positions, the ripples changed the lumped areas and the mean normals enough to move a carrier's
+    origin by 0.1–0.9 of a bin width per embedding step, and most carriers never converged.
     ``λ = 0`` returns V.
     """
     V = np.asarray(V, dtype=np.float64)

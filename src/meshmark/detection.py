@@ -22,7 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meshmark.carriers import LocalSearch, analysis_surface, find_pairs, geometry, local_carrier
+from meshmark.carriers import (
+    Geometry,
+    LocalSearch,
+    analysis_surface,
+    find_pairs,
+    geometry,
+    local_carrier,
+)
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
@@ -56,16 +63,19 @@ class LocalReading:
 
 def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
                variant: str = "mean", strength: float = 0.1, range_quantiles=(0.02, 0.9),
-               smoothing: float = 1.0, min_capacity: float = 0.0) -> list[LocalReading]:
+               smoothing: float = 1.0, min_capacity: float = 0.0,
+               geom: Geometry | None = None) -> list[LocalReading]:
     """Every local carrier of the mesh (blind search on its analysis surface,
     :func:`meshmark.carriers.analysis_surface`) and its bins, read on the real positions V.
 
     Carriers whose effective vertex count is below ``min_capacity`` are not read at all: the
     embedder never marks them (it needs ``n_bits × min_bin_count``), and each reading costs
     correlation in the false-positive correction. Measured on a 10k-vertex bumpy sphere: 1534
-    fixed points, of which 850 can hold 32 bits.
+    fixed points, of which 850 can hold 32 bits. ``geom``: the analysis-surface geometry of V, if
+    the caller has it.
     """
-    geom = geometry(analysis_surface(V, F, smoothing), F)
+    if geom is None:
+        geom = geometry(analysis_surface(V, F, smoothing), F)
     c, p, R = find_pairs(geom, search)
     out = []
     for i in range(len(R)):
@@ -76,7 +86,7 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
             continue
         r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
                          strength=strength)
-        out.append(LocalReading(CarrierSpec("local", c[i], p[i], float(R[i])),
+        out.append(LocalReading(CarrierSpec(c[i], p[i], float(R[i])),
                                 int(car.vertices.size), r))
     return out
 

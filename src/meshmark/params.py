@@ -73,9 +73,10 @@ class Params:
         extractor searches 0.7·lo … 1.7·hi of the suspect's own diagonal (a crop shrinks it).
     local_separation : chosen local carriers' centres are at least this × the smaller radius apart.
         ``python benchmarks/bench_crop.py --cuts 5 --set local_separation=0.8`` against the default
-        1.2: about the same crop survival, Hausdorff distance up to 0.50 % of the diagonal (fandisk)
-        against ≤ 0.21 %; at 0.5 (prototype, before the analysis surface) one vertex served five or
-        more carriers and the joint solve did not converge.
+        1.2 (both measured before the joint steps were damped): about the same crop survival,
+        Hausdorff distance up to 0.50 % of the diagonal (fandisk) against ≤ 0.21 %; at 0.5
+        (prototype, before the analysis surface) one vertex served five or more carriers and the
+        joint solve did not converge.
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.carriers.analysis_surface`); bins are read on V.
     """

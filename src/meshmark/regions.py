@@ -276,12 +276,13 @@ def _boundary_taper(S, regions, anchors, params: Params) -> np.ndarray:
     return np.where(regions.label >= 0, taper, 0.0)
 
 
-def _centroid(P, w):
+def centroid(P, w):
+    """Weighted centroid of the points P (their mean where all weights are 0)."""
     total = w.sum()
     return (P * w[:, None]).sum(0) / total if total > 0 else P.mean(0)
 
 
-def _norm_range(P, w, centre, params: Params) -> tuple[float, float]:
+def norm_range(P, w, centre, params: Params) -> tuple[float, float]:
     """ρ_min, ρ_max of eq. 7–8.
 
     ρ_min is the smallest norm of a vertex of positive weight (the paper's min; near the region
@@ -300,8 +301,8 @@ def _norm_range(P, w, centre, params: Params) -> tuple[float, float]:
 
 
 def _centre_and_range(V, idx, w, seed, params: Params):
-    centre = V[seed].copy() if params.centre == "seed" and seed >= 0 else _centroid(V[idx], w)
-    return centre, _norm_range(V[idx], w, centre, params)
+    centre = V[seed].copy() if params.centre == "seed" and seed >= 0 else centroid(V[idx], w)
+    return centre, norm_range(V[idx], w, centre, params)
 
 
 def _n_regions(n_vertices: int, params: Params) -> int:
@@ -331,7 +332,7 @@ def _measure(V, groups, seeds, base, taper, params: Params, anchors=None) -> tup
             continue
         if params.centre == "anchor" and anchors is not None:
             centre = anchors[i].copy()
-            rng = _norm_range(V[idx], w, centre, params)
+            rng = norm_range(V[idx], w, centre, params)
         else:
             centre, rng = _centre_and_range(V, idx, w, seed, params)
         if rng[1] <= rng[0]:

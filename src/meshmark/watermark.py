@@ -87,10 +87,10 @@ from meshmark.payload import key_schedule, scramble, to_hex, unscramble
 from meshmark.regions import (
     Progress,
     Region,
-    _centroid,
-    _norm_range,
     analyse,
     analyse_partitions,
+    centroid,
+    norm_range,
 )
 
 __all__ = ["Detection", "EmbedReport", "Extraction", "Region", "analyse", "detect", "detect_arrays",
@@ -150,8 +150,8 @@ def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
         for _ in range(30):
             Q = _mark_region(P, region, bin_bits, centre, rng, strength, params)
             held = params.centre in ("seed", "anchor") and region.seed_vertex >= 0
-            new_centre = centre if held else _centroid(Q, region.weights)
-            new_rng = _norm_range(Q, region.weights, new_centre, params)
+            new_centre = centre if held else centroid(Q, region.weights)
+            new_rng = norm_range(Q, region.weights, new_centre, params)
             step = max(np.linalg.norm(new_centre - centre), abs(new_rng[0] - rng[0]),
                        abs(new_rng[1] - rng[1]))
             converged = step <= 1e-5 * (rng[1] - rng[0])
@@ -402,7 +402,7 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
     for band in ((lo, hi), (hi, search.radius_max / 1.05)):
         sel = choose_carriers(geom, c, p, R, search, radius_band=band,
                               separation=params.local_separation)
-        specs = [CarrierSpec("local", c[i], p[i], float(R[i])) for i in sel]
+        specs = [CarrierSpec(c[i], p[i], float(R[i])) for i in sel]
         # a margin over what the extractor requires (need): the capacity moves with the mark
         specs = [s for s in specs if _local_capacity(geom, s, search) >= 1.1 * need]
         if specs:
@@ -417,42 +417,39 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
     res = embed_local(V0, F, bin_bits, specs, strength=params.strength,
                       min_count=params.min_bin_count, variant=params.variant,
                       gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
-                      range_quantiles=params.range_quantiles, smoothing=params.local_smoothing)
+                      range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
+                      geom0=geom)
     marked = res.V
     if progress:
         progress("verifying with the blind extractor")
     found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
                        variant=params.variant, strength=params.strength,
                        range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
-                       min_capacity=need)
+                       min_capacity=need, geom=res.geom)
     det = detect_from(local_extraction(found, key, params), bits, params)
     tol = 1e-6 * geom.diagonal
     reports = []
-    for i, spec in enumerate(res.specs):
+    for spec in res.specs:
         j = next((j for j, f in enumerate(found) if same_carrier(f.spec, spec, tol)), None)
-        hit = found[j] if j is not None else None
-        if hit is None:
-            reports.append(RegionReport(id=i, seed_vertex=-1, n_vertices=0, marked=False,
-                                        bits_read_back=0, erasures=params.n_bits, errors=0,
-                                        kind="local", centre=tuple(map(float, spec.centre)),
-                                        radius=float(spec.radius)))
-            continue
-        r = hit.reading
-        ok = ~r.erased & (r.bits == bin_bits)
+        if j is None:
+            continue  # the blind search does not find it: not reported
+        r = found[j].reading
         errors = int((~r.erased & (r.bits != bin_bits)).sum())
+        if errors or not det.regions[j].detected:
+            continue
         reports.append(RegionReport(
-            id=i, seed_vertex=-1, n_vertices=hit.n_vertices,
-            marked=errors == 0 and det.regions[j].detected,
-            bits_read_back=int(ok.sum()), erasures=r.n_erasures, errors=errors, kind="local",
-            centre=tuple(map(float, hit.spec.centre)), radius=float(hit.spec.radius)))
-    if not any(rep.marked for rep in reports):
+            id=len(reports), seed_vertex=-1, n_vertices=found[j].n_vertices, marked=True,
+            bits_read_back=int((~r.erased & (r.bits == bin_bits)).sum()), erasures=r.n_erasures,
+            errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
+            radius=float(found[j].spec.radius)))
+    if not reports:
         raise MeshmarkError(
             f"could not mark any local carrier so that the blind extractor finds it ({len(specs)} "
             f"tried); nothing written; try --method global")
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     report = EmbedReport(
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
-        passes=res.steps, regions=tuple(rep for rep in reports if rep.marked),
+        passes=res.steps, regions=tuple(reports),
         max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
     )
     return marked, report
