@@ -175,3 +175,67 @@ def test_small_or_high_genus_real_meshes_read_back_or_refuse(name):
     assert all(r.errors == 0 and r.marked for r in report.regions)
     det = detect_arrays(W, mesh.faces, bits, key=KEY, params=params)
     assert det.detected and det.n_detected_regions >= 1
+
+
+# --- method "joint": Cho's global carrier and the local carriers in one embedding ----------------
+
+JOINT = Params(method="joint", n_bits=32, local_band=(0.1, 0.25))
+
+
+@pytest.fixture(scope="module")
+def joint_marked():
+    V, F = bumpy(5, seed=5)
+    bits = np.random.default_rng(8).integers(0, 2, 32)
+    W, report = embed_arrays(V, F, bits, key=KEY, params=JOINT)
+    return V, F, W, bits, report
+
+
+def test_joint_marks_the_global_carrier_and_local_ones(joint_marked):
+    V, F, W, bits, report = joint_marked
+    assert report.method == "joint" and report.strength == pytest.approx(0.2)
+    kinds = [r.kind for r in report.regions]
+    assert kinds.count("global") == 1 and kinds[0] == "global"
+    assert kinds.count("local") >= 1
+    assert all(r.marked and r.errors == 0 for r in report.regions)
+    det = detect_arrays(W, F, bits, key=KEY, params=JOINT)
+    assert det.detected and det.regions[0].kind == "global" and det.regions[0].detected
+    assert sum(r.detected for r in det.regions if r.kind == "local") >= 1
+    assert extract_arrays(W, F, key=KEY, params=JOINT).consensus_hex == report.payload
+    # the global carrier reads as the global method reads it: the same correlation
+    glob = detect_arrays(W, F, bits, key=KEY, params=JOINT.replace(method="global"))
+    assert glob.regions[0].correlation == pytest.approx(det.regions[0].correlation)
+
+
+def test_joint_survives_a_global_attack_and_a_crop(joint_marked):
+    V, F, W, bits, report = joint_marked
+    # noise 0.3 %: the local carriers' bins are too narrow for it, the global carrier holds
+    Wn, Fn = attacks.noise(W, F, 0.3, seed=2)
+    det = detect_arrays(Wn, Fn, bits, key=KEY, params=JOINT)
+    assert det.detected and det.regions[0].detected
+    # a crop that keeps a marked local carrier whole: the global carrier is lost, a local one holds
+    rep = next(r for r in report.regions if r.kind == "local")
+    found = read_local(W, F, 32, search_for(JOINT.local_band), min_count=5, strength=0.1)
+    spec = min(found, key=lambda f: np.linalg.norm(f.spec.centre - np.array(rep.centre))).spec
+    mid = 0.5 * (spec.centre + spec.partner)
+    direction = -mid / np.linalg.norm(mid)
+    W2, F2 = attacks.crop_plane(W, F, 0.25, direction=direction)
+    det = detect_arrays(W2, F2, bits, key=KEY, params=JOINT)
+    assert det.detected and any(r.detected for r in det.regions if r.kind == "local")
+    V2, G2 = attacks.crop_plane(V, F, 0.25, direction=direction)
+    assert not detect_arrays(V2, G2, bits, key=KEY, params=JOINT).detected
+
+
+def test_joint_unmarked_and_wrong_keys_are_not_detected(joint_marked):
+    V, F, W, bits, _ = joint_marked
+    assert not detect_arrays(V, F, bits, key=KEY, params=JOINT).detected
+    assert not detect_arrays(W, F, bits, key="another key", params=JOINT).detected
+
+
+def test_joint_on_a_mesh_too_small_for_local_carriers_is_the_global_carrier():
+    m = trimesh.creation.icosphere(subdivisions=4)  # 2562 vertices: global yes, local no
+    V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+    V = V * (1 + 0.05 * np.sin(5 * V[:, :1]) * np.cos(3 * V[:, 1:2]))
+    bits = np.random.default_rng(0).integers(0, 2, 64)
+    W, report = embed_arrays(V, F, bits, params=Params(method="joint"))
+    assert [r.kind for r in report.regions][0] == "global"
+    assert detect_arrays(W, F, bits, params=Params(method="joint")).detected

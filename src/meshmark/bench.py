@@ -206,7 +206,7 @@ def _correlation_cell(s: dict, pn: str | None, method: str, attack: str) -> str:
     cell = f"{s['max_correlation']:.2f}"
     if "cuts" in s:
         cell += f" [{s['detected_cuts']}/{s['cuts']} cuts detected]"
-    if pn and method != "local":  # the paper has no local carriers to compare with
+    if pn and method not in ("local", "joint"):  # the paper has no local carriers
         p = PAPER_TABLE_II[pn][attack][0 if method == "salient" else 1]
         cell += f" (paper {_fmt(p) if p is not None else 'no'})"
     return cell
@@ -262,7 +262,7 @@ def render_markdown(results: dict) -> str:
         pn = _paper_name(run["name"])
         for method, e in _marked(run):
             paper = (PAPER_TABLE_I.get(pn, (None, None))[0 if method == "salient" else 1]
-                     if pn and method != "local" else None)
+                     if pn and method not in ("local", "joint") else None)
             lines.append(f"| {run['name']} | {method} | {e['hausdorff']:.3g} | "
                          f"{100 * e['hausdorff_relative']:.3f} % | {_fmt(paper)} | "
                          f"{100 * e['max_displacement_relative']:.3f} % |")

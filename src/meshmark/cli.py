@@ -92,7 +92,8 @@ def _cmd_embed(args) -> int:
         _write_json_atomic(args.report, report.to_dict())
     if not args.quiet:
         status = "all bits read back" if report.all_bits_read_back else "SOME BITS NOT READ BACK"
-        unit = "local carriers" if report.method == "local" else "regions"
+        unit = {"local": "local carriers", "joint": "carriers (global and local)"}.get(
+            report.method, "regions")
         print(f"marked {report.n_marked_regions}/{report.n_regions} {unit} of {src.name} "
               f"({status}); max displacement {report.max_displacement:.3g} "
               f"({100 * report.max_displacement / report.bbox_diagonal:.3f} % of the diagonal) "
@@ -122,8 +123,9 @@ def _cmd_extract(args) -> int:
         _print_json(ext.to_dict())
         return 0
     print(ext.consensus_hex)
-    if params.method == "local":
-        print(f"{len(ext.regions)} local carriers read; the consensus is voted by those that read "
+    if params.method in ("local", "joint"):
+        what = "local carriers" if params.method == "local" else "carriers (1 global)"
+        print(f"{len(ext.regions)} {what} read; the consensus is voted by those that read "
               f"like marked ones")
         return 0
     for r in (r for r in ext.regions if r.partition == 0):
@@ -149,13 +151,14 @@ def _cmd_detect(args) -> int:
     else:
         verdict = "DETECTED" if det.detected else "not detected"
         primary = sum(r.partition == 0 for r in det.regions)
-        if params.method == "local":
+        if params.method in ("local", "joint"):
+            what = "local carriers" if params.method == "local" else "carriers (1 global)"
             print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold "
-                  f"{det.threshold:.3f}), found in {det.n_detected_regions} of {det.n_regions} local "
-                  f"carriers read, false-positive probability {det.false_positive_probability:.3g}")
+                  f"{det.threshold:.3f}), found in {det.n_detected_regions} of {det.n_regions} "
+                  f"{what} read, false-positive probability {det.false_positive_probability:.3g}")
             for r in det.regions:
                 if r.detected:
-                    print(f"carrier {r.id}: {r.n_vertices} vertices, correlation "
+                    print(f"carrier {r.id} ({r.kind}): {r.n_vertices} vertices, correlation "
                           f"{r.correlation:.3f}, {r.erasures} erasures, detected")
             return 0 if det.detected else 1
         print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold {det.threshold:.3f}),"
@@ -348,8 +351,9 @@ def _add_mark_options(p, *, payload: bool) -> None:
     p.add_argument("--key", help="secret key (any string); none: the paper's plain method")
     p.add_argument("--bits", type=int, default=None, help="payload length in bits (default 64)")
     p.add_argument("--method", choices=METHODS, default=None,
-                   help="salient (the paper's regions, default), global (Cho 2007) or local "
-                        "(crop-resilient local carriers)")
+                   help="salient (the paper's regions, default), global (Cho 2007), local "
+                        "(crop-resilient local carriers) or joint (Cho's global carrier and the "
+                        "local ones, embedded together)")
     p.add_argument("--regions", type=int, default=None, help="number of salient regions")
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
 

@@ -18,7 +18,7 @@ tens (threshold ≈ 0.66).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -124,7 +124,7 @@ class RegionBits:
     erased: np.ndarray        # (N,) bool
     margin: np.ndarray        # (N,) float, signed: >0 reads 1, ±1 at the embedding target
     partition: int = 0        # 0: the default salient points; k > 0: an alternative count
-    kind: str = "region"      # "region" or "local"
+    kind: str = "region"      # "region" (salient / global), "global" or "local" (joint)
     centre: tuple | None = None
     radius: float | None = None
 
@@ -247,7 +247,7 @@ def local_extraction(found, key, params: Params) -> Extraction:
     """The extraction of a list of :class:`meshmark.detection.LocalReading` under ``key``: the
     search does not depend on the key, so many keys can be tried on one search."""
     _, perm = key_schedule(key, params.n_bits)
-    out, energy = [], []
+    out = []
     for f in found:
         r = f.reading
         erased = r.erased[perm]
@@ -256,19 +256,37 @@ def local_extraction(found, key, params: Params) -> Extraction:
         out.append(RegionBits(id=len(out), seed_vertex=-1, n_vertices=f.n_vertices, bits=bits,
                               erased=erased, margin=margin, kind="local",
                               centre=tuple(map(float, f.spec.centre)), radius=float(f.spec.radius)))
-        # mark energy: the share of read bins at ≥ 0.9 of the target margin. The embedding puts
-        # every bin there; unmarked carriers, measured on a 10k-vertex bumpy sphere (32 bits, 850
-        # carriers), reach at most 0.86.
-        energy.append(float((np.abs(margin[~erased]) >= 0.9).mean()) if (~erased).any() else 0.0)
-    # The consensus (payload unknown) is voted by the carriers that read like marked ones — or the
-    # single most marked-looking one — not by the hundreds of unmarked ones, whose bins read noise.
-    votes = np.zeros(params.n_bits)
-    seen = np.zeros(params.n_bits, dtype=bool)
-    if out:
-        energy = np.asarray(energy)
-        voters = np.flatnonzero(energy >= 0.95)
-        for i in voters if voters.size else [int(np.argmax(energy))]:
-            votes += np.where(out[i].erased, 0.0, np.clip(out[i].margin, -1.0, 1.0))
-            seen |= ~out[i].erased
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
-                      consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
+                      **_consensus(out, params.n_bits))
+
+
+def mark_energy(r: RegionBits) -> float:
+    """The share of read bins at ≥ 0.9 of the target margin. The embedding puts every bin there;
+    unmarked carriers, measured on a 10k-vertex bumpy sphere (32 bits, 850 carriers), reach at
+    most 0.86."""
+    read = ~r.erased
+    return float((np.abs(r.margin[read]) >= 0.9).mean()) if read.any() else 0.0
+
+
+def _consensus(regions, n_bits: int, always=()) -> dict:
+    """The consensus (payload unknown), voted by the carriers that read like marked ones (mark
+    energy ≥ 0.95) — or the single most marked-looking one — not by the hundreds of unmarked ones,
+    whose bins read noise. ``always``: indices that always vote (the global carrier of "joint")."""
+    votes = np.zeros(n_bits)
+    seen = np.zeros(n_bits, dtype=bool)
+    if regions:
+        energy = np.array([mark_energy(r) for r in regions])
+        voters = set(np.flatnonzero(energy >= 0.95).tolist()) | set(always)
+        for i in sorted(voters) if voters else [int(np.argmax(energy))]:
+            votes += np.where(regions[i].erased, 0.0, np.clip(regions[i].margin, -1.0, 1.0))
+            seen |= ~regions[i].erased
+    return {"consensus": (votes > 0).astype(np.int8), "consensus_erased": ~seen}
+
+
+def merge_extractions(method: str, glob: Extraction, local: Extraction) -> Extraction:
+    """Method "joint": the global carrier's reading first, then every local carrier's, renumbered;
+    the consensus voted by the global carrier and the marked-looking local ones. Detection corrects
+    over all of them (:func:`detect_from`)."""
+    regions = [replace(r, id=i) for i, r in enumerate((*glob.regions, *local.regions))]
+    return Extraction(method=method, n_bits=glob.n_bits, regions=tuple(regions),
+                      **_consensus(regions, glob.n_bits, always=range(len(glob.regions))))

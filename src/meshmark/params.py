@@ -6,14 +6,18 @@ from dataclasses import dataclass, field, fields, replace
 
 from meshmark.errors import MeshmarkError
 
-METHODS = ("salient", "global", "local")
+METHODS = ("salient", "global", "local", "joint")
 VARIANTS = ("mean", "variance")
 CENTRES = ("centroid", "seed", "anchor")
 WEIGHTINGS = ("area", "count")
 #: α of eq. 11 when none is given. The local method's joint embedding converges reliably at 0.1 and
 #: not at 0.2 (measured on spot_9511v: the pair fixed points drift 3× more per step and the vertex
 #: displacement RMS triples, 0.039 % → 0.11 % of the diagonal); the others keep the paper's 0.2.
-DEFAULT_STRENGTH = {"salient": 0.2, "global": 0.2, "local": 0.1}
+DEFAULT_STRENGTH = {"salient": 0.2, "global": 0.2, "local": 0.1, "joint": 0.2}
+#: Method "joint": the local carriers are pushed to this share of ``strength`` (the global carrier
+#: to all of it), so that one knob scales both and the default (0.2 → 0.1) keeps each part at the
+#: strength its own method uses.
+LOCAL_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -23,8 +27,9 @@ class Params:
     Attributes
     ----------
     method : "salient" (the paper: salient points → geodesic Voronoi regions, the payload in every
-        region), "global" (Cho et al. 2007: one region, the whole mesh) or "local" (crop-resilient
-        local carriers, :mod:`meshmark.carriers`, embedded jointly by :mod:`meshmark.embedding`).
+        region), "global" (Cho et al. 2007: one region, the whole mesh), "local" (crop-resilient
+        local carriers, :mod:`meshmark.carriers`, embedded jointly by :mod:`meshmark.embedding`)
+        or "joint" (Cho's whole-mesh carrier and the local carriers in one joint embedding).
     n_bits : payload length N, one bit per bin (the paper: 64).
     strength : α of eq. 11: bin means are pushed to ½ ± α; None: the method's default
         (:data:`DEFAULT_STRENGTH`).
@@ -134,6 +139,12 @@ class Params:
             raise MeshmarkError(f"local separation must be >= 0, not {self.local_separation}")
         if self.n_regions is not None and self.n_regions < 1:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
+
+    @property
+    def carrier_strength(self) -> float:
+        """α of the local carriers: ``strength`` for method "local", ``LOCAL_SHARE × strength``
+        for "joint" (whose ``strength`` is the global carrier's)."""
+        return self.strength * (LOCAL_SHARE if self.method == "joint" else 1.0)
 
     @property
     def min_capacity(self) -> int:

@@ -66,13 +66,21 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import analysis_surface, choose_carriers, find_pairs, geometry, local_carrier
+from meshmark.carriers import (
+    Carrier,
+    analysis_surface,
+    choose_carriers,
+    find_pairs,
+    geometry,
+    local_carrier,
+)
 from meshmark.detection import (
     Detection,
     Extraction,
     RegionBits,
     detect_from,
     local_extraction,
+    merge_extractions,
     payload_bits,
     read_local,
     same_carrier,
@@ -198,7 +206,7 @@ class RegionReport:
     bits_read_back: int       # bins of the final marked mesh that read their embedded bit
     erasures: int             # bins too sparse to carry a bit (neither read nor counted as errors)
     errors: int               # bins read, but not as embedded
-    kind: str = "region"      # "region" (salient / global methods) or "local"
+    kind: str = "region"      # "region" (salient / global methods), "global" or "local" (joint)
     centre: tuple | None = None   # local carriers: the mean-shift centre and radius
     radius: float | None = None
 
@@ -261,7 +269,7 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     V0, F = check_arrays(V, F)
     bits = payload_bits(payload, params)
     bin_bits = scramble(bits, key)
-    if params.method == "local":
+    if params.method in ("local", "joint"):
         return _embed_local(V0, F, bits, bin_bits, key, params, progress)
     regions = analyse(V0, F, params, progress=progress)
     if not any(r.capacity >= params.min_capacity for r in regions):
@@ -346,7 +354,7 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     region read. The consensus is voted by the default partition only.
     """
     V, F = check_arrays(V, F)
-    if params.method == "local":
+    if params.method in ("local", "joint"):
         return _extract_local(V, F, key, params, progress)
     parts = analyse_partitions(V, F, params, counts=list(params.alternative_counts),
                                progress=progress)
@@ -382,60 +390,109 @@ def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Par
                        params)
 
 
-# --- local carriers (method "local") ---------------------------------------------------------------
+# --- local carriers (methods "local" and "joint") ------------------------------------------------
 
 
-def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress):
-    """Choose local carriers, embed them jointly, and verify with the blind extractor itself: a
-    carrier is reported marked only when the extractor finds it on the marked mesh, reads no bin
-    wrong, and detects the payload in it alone (the correction over all readings included)."""
-    geom = geometry(analysis_surface(V0, F, params.local_smoothing), F)
+def _global_params(params: Params) -> Params:
+    """The parameters of the global carrier inside method "joint": Cho's, at ``params.strength``."""
+    return params.replace(method="global", strength=params.strength)
+
+
+def _global_measure(F, params: Params):
+    """``V -> Carrier``: Cho's whole-mesh carrier exactly as method "global" measures it (its
+    region, area weights, centroid and tail-mean range, :func:`meshmark.regions.analyse`)."""
+    gp = _global_params(params)
+
+    def measure(V):
+        (reg,) = analyse(V, F, gp)
+        return Carrier(kind="global", vertices=reg.vertices, weights=reg.weights,
+                       movable=np.ones(reg.vertices.size, bool), origin=reg.centre,
+                       rho_range=reg.rho_range, centre=reg.centre)
+
+    return measure
+
+
+#: Method "joint"'s joint steps. Once the global carrier reads with margin, the local carriers'
+#: demands on a vertex are nearly parallel to the global one's where a carrier's origin lies
+#: towards the centroid; meeting both exactly (ε = 0.02) turns them into tangential moves
+#: (measured, HD / diagonal: elephant_12471v 0.39 %, fandisk 0.49 %); a compromise (ε = 0.2)
+#: gives 0.28 % on both, and the local carriers then need more steps to converge.
+_JOINT_STEPS = {"eps": 0.2, "max_steps": 24}
+
+
+def _choose_local(geom, params: Params) -> list[CarrierSpec]:
+    """The local carriers to mark: stable pair fixed points of the band, separated, each holding
+    the payload with a margin. Small meshes get fewer, larger carriers before they fail: when no
+    carrier of the band holds the payload, the larger radii the extractor searches anyway (up to
+    1.7 × the band's top) are tried — an uncut suspect still has them; a cut one, less often."""
     search = search_for(params.local_band)
-    if progress:
-        progress("finding local carriers")
     c, p, R = find_pairs(geom, search)
-    need = params.min_capacity
     lo, hi = params.local_band
-    # Small meshes get fewer, larger carriers before they fail: when no carrier of the band holds
-    # the payload, the larger radii the extractor searches anyway (up to 1.7 × the band's top) are
-    # tried — an uncut suspect still has them; a cut one, less often.
     for band in ((lo, hi), (hi, search.radius_max / 1.05)):
         sel = choose_carriers(geom, c, p, R, search, radius_band=band,
                               separation=params.local_separation)
         specs = [CarrierSpec(c[i], p[i], float(R[i])) for i in sel]
-        # a margin over what the extractor requires (need): the capacity moves with the mark
-        specs = [s for s in specs if _local_capacity(geom, s, search) >= 1.1 * need]
+        # a margin over what the extractor requires: the capacity moves with the mark
+        specs = [s for s in specs if _local_capacity(geom, s, search) >= 1.1 * params.min_capacity]
         if specs:
-            break
-    if not specs:
+            return specs
+    return []
+
+
+def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress):
+    """Choose local carriers, embed them (with Cho's global carrier for method "joint") jointly,
+    and verify with the blind extractor itself: a carrier is reported marked only when the
+    extractor finds it on the marked mesh, reads no bin wrong, and detects the payload in it
+    alone (the correction over all readings included)."""
+    joint = params.method == "joint"
+    geom = geometry(analysis_surface(V0, F, params.local_smoothing), F)
+    search = search_for(params.local_band)
+    if progress:
+        progress("finding local carriers")
+    specs = _choose_local(geom, params)
+    lo = params.local_band[0]
+    if not specs and not joint:
         raise MeshmarkError(
             f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
             f"stable carrier of radius {lo:g}-{search.radius_max / 1.05:.3g} x the diagonal holds "
-            f"{need} vertices ({params.min_bin_count} per bin); try --method global")
+            f"{params.min_capacity} vertices ({params.min_bin_count} per bin); try --method global")
     if progress:
-        progress(f"embedding {len(specs)} local carriers")
-    res = embed_local(V0, F, bin_bits, specs, strength=params.strength,
+        progress(f"embedding {len(specs)} local carriers" + (" and the global one" if joint else ""))
+    res = embed_local(V0, F, bin_bits, specs, strength=params.carrier_strength,
                       min_count=params.min_bin_count, variant=params.variant,
                       gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
                       range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
-                      geom0=geom)
+                      geom0=geom, global_carrier=_global_measure(F, params) if joint else None,
+                      global_strength=params.strength, **(_JOINT_STEPS if joint else {}))
     marked = res.V
     if progress:
         progress("verifying with the blind extractor")
     found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
-                       variant=params.variant, strength=params.strength,
+                       variant=params.variant, strength=params.carrier_strength,
                        range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
-                       min_capacity=need, geom=res.geom)
-    det = detect_from(local_extraction(found, key, params), bits, params)
-    tol = 1e-6 * geom.diagonal
+                       min_capacity=params.min_capacity, geom=res.geom)
+    ext = local_extraction(found, key, params)
+    glob = _extract_global(marked, F, key, params) if joint else None
+    if glob is not None:
+        ext = merge_extractions(params.method, glob, ext)
+    det = detect_from(ext, bits, params)
     reports = []
+    if glob is not None:
+        g = glob.regions[0]  # payload order, key undone
+        if not (~g.erased & (g.bits != bits)).any() and det.regions[0].detected:
+            reports.append(RegionReport(
+                id=0, seed_vertex=-1, n_vertices=g.n_vertices, marked=True,
+                bits_read_back=int((~g.erased).sum()), erasures=g.erasures, errors=0,
+                kind="global"))
+    offset = 0 if glob is None else len(glob.regions)
+    tol = 1e-6 * geom.diagonal
     for spec in res.specs:
         j = next((j for j, f in enumerate(found) if same_carrier(f.spec, spec, tol)), None)
         if j is None:
             continue  # the blind search does not find it: not reported
         r = found[j].reading
         errors = int((~r.erased & (r.bits != bin_bits)).sum())
-        if errors or not det.regions[j].detected:
+        if errors or not det.regions[offset + j].detected:
             continue
         reports.append(RegionReport(
             id=len(reports), seed_vertex=-1, n_vertices=found[j].n_vertices, marked=True,
@@ -443,8 +500,9 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
             errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
             radius=float(found[j].spec.radius)))
     if not reports:
+        what = "any carrier" if joint else "any local carrier"
         raise MeshmarkError(
-            f"could not mark any local carrier so that the blind extractor finds it ({len(specs)} "
+            f"could not mark {what} so that the blind extractor finds it ({len(specs)} local "
             f"tried); nothing written; try --method global")
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     report = EmbedReport(
@@ -461,14 +519,25 @@ def _local_capacity(geom, spec, search) -> float:
     return car.capacity
 
 
+def _extract_global(V, F, key, params: Params) -> Extraction:
+    """The global carrier's reading inside method "joint" (method "global"'s extraction)."""
+    ext = extract_arrays(V, F, key=key, params=_global_params(params))
+    return replace(ext, regions=tuple(replace(r, kind="global") for r in ext.regions))
+
+
 def _extract_local(V, F, key, params: Params, progress: Progress) -> Extraction:
     if progress:
         progress("finding local carriers")
     found = read_local(V, F, params.n_bits, search_for(params.local_band),
                        min_count=params.min_bin_count, variant=params.variant,
-                       strength=params.strength, range_quantiles=params.range_quantiles,
+                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
                        smoothing=params.local_smoothing, min_capacity=params.min_capacity)
-    return local_extraction(found, key, params)
+    ext = local_extraction(found, key, params)
+    if params.method == "joint":
+        if progress:
+            progress("reading the global carrier")
+        ext = merge_extractions(params.method, _extract_global(V, F, key, params), ext)
+    return ext
 
 
 # --- Mesh-level API ------------------------------------------------------------------------------
