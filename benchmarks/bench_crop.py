@@ -86,7 +86,10 @@ def main() -> None:
     extra = {}
     for item in args.set:
         k, v = item.split("=", 1)
-        extra[k] = tuple(float(x) for x in v.split(",")) if "," in v else float(v)
+        try:
+            extra[k] = tuple(float(x) for x in v.split(",")) if "," in v else float(v)
+        except ValueError:
+            extra[k] = v
     paths = [str(Path(m)) for m in args.meshes] or [str(SHARED / f"{n}.ply") for n in DEFAULT]
     print(f"method {args.method}, strength {args.strength or 'default'}, {args.cuts} crops per kind"
           f"{', ' + ', '.join(args.set) if args.set else ''}", flush=True)

@@ -11,6 +11,7 @@ from meshmark import attacks
 from meshmark.carriers import (
     LocalSearch,
     ball,
+    choose_carriers,
     find_pairs,
     geometry,
     global_carrier,
@@ -18,6 +19,7 @@ from meshmark.carriers import (
     mean_shift,
     pair_fixed_point,
     pair_stability,
+    search_stability,
     tail_mean,
     tail_weights,
 )
@@ -191,3 +193,40 @@ def test_tail_weights_reproduce_tail_mean():
             assert tail_mean(x, w, q, upper) == pytest.approx((take * x).sum() / take.sum())
     assert tail_mean(x, w, 1.0, False) == pytest.approx((w * x).sum() / w.sum())
     assert tail_mean(x, w, 0.1, True) > tail_mean(x, w, 0.1, False)
+
+
+@pytest.fixture(scope="module")
+def bumpy_search():
+    V, F = bumpy(sub=4)
+    g = geometry(V, F)
+    s = LocalSearch()
+    return (g, s, *find_pairs(g, s))
+
+
+def test_search_stability_finds_its_own_pairs_and_not_arbitrary_points(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    # phase 1.0 is the search itself: every pair it returns is found again
+    assert np.all(search_stability(g, c[:20], R[:20], s, phases=(1.0,)) == 1.0)
+    # a point that is no fixed point is found by no search
+    assert search_stability(g, c[:1] + 0.05 * g.diagonal, R[:1], s).item() == 0.0
+    st = search_stability(g, c, R, s)
+    assert st.shape == R.shape and np.all((st >= 0) & (st <= 1))
+    assert (st == 1.0).sum() >= 3  # the wide shell reaches most pairs whatever the grid's phase
+
+
+def test_choose_carriers_orders_filters_and_separates(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    band = (0.1, 0.3)
+    for order in ("smallest", "largest"):
+        sel = choose_carriers(g, c, p, R, s, radius_band=band, separation=1.2, order=order,
+                              min_capacity=200)
+        assert sel.size >= 2
+        r = R[sel]
+        assert np.all(np.diff(r) >= 0) if order == "smallest" else np.all(np.diff(r) <= 0)
+        assert np.all((r > band[0] * g.diagonal) & (r < band[1] * g.diagonal))
+        for i in sel:
+            assert local_carrier(g, c[i], p[i], float(R[i])).capacity >= 200
+        for a in range(sel.size):
+            for b in range(a):
+                assert (np.linalg.norm(c[sel[a]] - c[sel[b]])
+                        > 1.2 * min(R[sel[a]], R[sel[b]]))

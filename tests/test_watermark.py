@@ -138,7 +138,7 @@ def _bumpy_sphere(n_bumps=6, subdivisions=5, seed=0):
 
 def test_bumpy_sphere_round_trip_with_a_key():
     V, F = _bumpy_sphere()
-    params = Params()
+    params = Params(method="salient")
     V1, report = embed_arrays(V, F, PAYLOAD, key="k", params=params)
     assert report.n_regions == 6 and report.all_bits_read_back
     assert np.abs(V1 - V).max() < 0.01 * np.linalg.norm(V.max(0) - V.min(0))
@@ -153,8 +153,8 @@ def test_bumpy_sphere_round_trip_with_a_key():
 
 def test_unmarked_region_bits_are_not_all_equal_to_the_payload():
     V, F = _bumpy_sphere()
-    ext = extract_arrays(V, F)
-    det = detect_from(ext, PAYLOAD)
+    ext = extract_arrays(V, F, params=Params(method="salient"))
+    det = detect_from(ext, PAYLOAD, Params(method="salient"))
     assert not det.detected
     assert det.false_positive_probability > 1e-6
 

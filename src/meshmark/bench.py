@@ -1,8 +1,9 @@
 """The evaluation bench: the paper's Tables I–III and the watermarking benchmark grid, one command.
 
 ``meshmark bench [MESH …] [--out DIR] [--quick]`` embeds a random 64-bit payload into each mesh with
-every method (``salient``, the paper's; ``global``, Cho et al. 2007; ``local``, crop-resilient local
-carriers), attacks the marked mesh, runs blind
+every method (``joint``, the default: Cho's global carrier and crop-resilient local carriers
+embedded together; ``salient``, the paper's; ``global``, Cho et al. 2007; ``local``, the local
+carriers alone), attacks the marked mesh, runs blind
 extraction and writes ``results.json``, ``RESULTS.md`` and PNG plots into DIR.
 
 Settings the paper does not give, stated here and in RESULTS.md:
@@ -326,7 +327,7 @@ def _plots(results: dict, out: Path) -> list[str]:
     names.append("robustness.png")
     for run in results["meshes"]:
         mesh = load_mesh(Path(run["mesh"]))
-        regions = analyse(mesh.vertices, mesh.faces, Params())
+        regions = analyse(mesh.vertices, mesh.faces, Params(method="salient"))
         label = np.full(len(mesh.vertices), -1)
         for r in regions:
             label[r.vertices] = r.id

@@ -560,7 +560,11 @@ class LocalSearch:
     radius_max: float = 0.36
     radius_step: float = 1.25
     start_spacing: float = 0.5
-    shell: tuple[float, float] = (0.85, 1.18)
+    # mean-shift points (a, b) at |a − b| within this × r/γ start a pair: wide enough that two
+    # adjacent radii of the grid overlap (1.33 / 0.75 > radius_step), so that a carrier is
+    # reached whatever the grid's phase. At (0.85, 1.18), 5 of 9 carriers chosen on spot and
+    # fandisk were found by 43–86 % of 7 shifted searches; at this width 9 of 10 by all of them.
+    shell: tuple[float, float] = (0.75, 1.33)
     plain_iters: int = 20
     newton_iters: int = 15
 
@@ -670,20 +674,66 @@ def pair_stability(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(),
     return back.reshape(m, trials).mean(axis=1)
 
 
+#: Grid phases of :func:`search_stability`: the search's radii scaled by these factors. Half a step
+#: of its geometric grid (``radius_step`` 1.25) is the phase farthest from the search's own; one
+#: search there costs as much as the search itself (three phases tripled the embedder's search
+#: time and, with the wide shell, filtered out the same carriers on spot, fandisk and bunny).
+SEARCH_PHASES = (1.12,)
+
+
+def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), *,
+                     phases=SEARCH_PHASES) -> np.ndarray:
+    """Fraction of shifted searches that find each pair ``(c, R)`` again.
+
+    The search's radius grid and its voxel starts are tied to the suspect's own diagonal, which a
+    crop changes; so which fixed points it reaches from its starts depends on the crop even when a
+    carrier is left whole. Measured on dragon: a 10 % plane cut (diagonal × 0.982) left both marked
+    carriers whole, and the search found neither — the same search with its radii scaled by 1.06
+    or 1.12 found both. A carrier that :func:`find_pairs` finds whatever the phase of its grid is
+    one the extractor finds after a crop. Returns (m,) in [0, 1].
+    """
+    c = np.asarray(c, dtype=np.float64).reshape(-1, 3)
+    R = np.asarray(R, dtype=np.float64).ravel()
+    hits = np.zeros(len(R))
+    if len(R) == 0:
+        return hits
+    tol = 1e-5 * geom.diagonal
+    for f in phases:
+        shifted = LocalSearch(**{**search.__dict__, "radius_min": search.radius_min * f,
+                                 "radius_max": search.radius_max * f})
+        c2, _, R2 = find_pairs(geom, shifted)
+        if len(R2) == 0:
+            continue
+        d = np.linalg.norm(c[:, None] - c2[None], axis=2) + np.abs(R[:, None] - R2[None])
+        hits += d.min(axis=1) < tol
+    return hits / len(phases)
+
+
 def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(), *,
                     radius_band: tuple[float, float] = (0.10, 0.22), min_stability: float = 0.875,
-                    separation: float = 0.5):
+                    separation: float = 0.5, order: str = "largest", min_capacity: float = 0.0,
+                    min_search_stability: float = 0.0):
     """The embedder's choice among the pairs :func:`find_pairs` returns: radius within
-    ``radius_band`` × diagonal, stable under restarts (:func:`pair_stability`), largest first, centres
-    at least ``separation`` × the smaller radius apart. Returns indices into ``c``."""
+    ``radius_band`` × diagonal, effective vertex count at least ``min_capacity``, stable under
+    restarts (:func:`pair_stability`) and, if asked, found again by searches on shifted grids
+    (:func:`search_stability` ≥ ``min_search_stability``), then greedily ``order`` ("largest" or
+    "smallest") radius first, centres at least ``separation`` × the smaller radius apart. Returns
+    indices into ``c``."""
     D = geom.diagonal
     ok = np.flatnonzero((R > radius_band[0] * D) & (R < radius_band[1] * D))
+    if min_capacity > 0:
+        ok = np.asarray([i for i in ok if local_carrier(
+            geom, c[i], p[i], float(R[i]), taper_start=search.taper_start).capacity
+            >= min_capacity], dtype=np.int64)
     if ok.size == 0:
         return ok
     st = pair_stability(geom, c[ok], p[ok], R[ok], search)
     ok = ok[st >= min_stability]
+    if min_search_stability > 0 and ok.size:
+        ok = ok[search_stability(geom, c[ok], R[ok], search) >= min_search_stability]
     chosen: list[int] = []
-    for i in ok[np.argsort(-R[ok], kind="stable")]:
+    key = -R[ok] if order == "largest" else R[ok]
+    for i in ok[np.argsort(key, kind="stable")]:
         if all(np.linalg.norm(c[i] - c[j]) > separation * min(R[i], R[j]) for j in chosen):
             chosen.append(int(i))
     return np.asarray(chosen, dtype=np.int64)

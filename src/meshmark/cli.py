@@ -351,9 +351,9 @@ def _add_mark_options(p, *, payload: bool) -> None:
     p.add_argument("--key", help="secret key (any string); none: the paper's plain method")
     p.add_argument("--bits", type=int, default=None, help="payload length in bits (default 64)")
     p.add_argument("--method", choices=METHODS, default=None,
-                   help="salient (the paper's regions, default), global (Cho 2007), local "
-                        "(crop-resilient local carriers) or joint (Cho's global carrier and the "
-                        "local ones, embedded together)")
+                   help="joint (default: Cho's global carrier and crop-resilient local "
+                        "carriers, embedded together), salient (the paper's regions), global "
+                        "(Cho 2007) or local (the local carriers alone)")
     p.add_argument("--regions", type=int, default=None, help="number of salient regions")
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
 
@@ -415,7 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="two strengths per attack family, fewer samples")
     p.add_argument("--seed", type=int, default=0, help="payload and attack seed")
     p.add_argument("--strength", type=float, default=None,
-                   help="alpha of eq. 11 (default 0.2; 0.1 for --method local)")
+                   help="alpha of eq. 11 (default 0.2, the local carriers of joint 0.1; 0.1 for "
+                        "--method local)")
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
     p.set_defaults(func=_cmd_bench)
 
@@ -424,7 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("output", metavar="OUT")
     _add_mark_options(p, payload=True)
     p.add_argument("--strength", type=float, default=None,
-                   help="alpha of eq. 11 (default 0.2; 0.1 for --method local)")
+                   help="alpha of eq. 11 (default 0.2, the local carriers of joint 0.1; 0.1 for "
+                        "--method local)")
     p.add_argument("--report", metavar="REPORT.json", help="write an embedding report")
     p.set_defaults(func=_cmd_embed)
 

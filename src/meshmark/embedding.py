@@ -32,6 +32,21 @@ reads its bit with margin. (Holding the geometry instead — linearised hard row
 axis and range in a dual solve — was prototyped, checked against finite differences and dropped:
 on the raw positions it removed only the linear part of the drift, and on the analysis surface it
 is not needed; see docs/crop-carriers.md.)
+
+**With Cho's global carrier (method "joint"): coarse before fine.** The global carrier's bins are
+shells about the centroid some 3× wider than a local carrier's, and its push moves vertices by
+about one *local* bin width; pushed together from the start, every global step scrambled the local
+bins (measured on spot_9511v: after 14 steps no local carrier converged, all 5 dropped). So the
+global carrier is marked first, alone, by Cho's fixed point (the original re-marked with the centre
+and range measured on the last marked mesh, as the global method does — accumulating pushes instead
+cost 33 % more RMS distortion), until every bin reads with margin ``GLOBAL_MARGIN``; then the local
+carriers are pushed while the global one is *held* (bins the local moves take below
+``GLOBAL_HOLD`` of its target are pushed back there, one more row in the per-vertex solve). Measured
+(spot): all 5 local carriers converge, RMS surface distance 0.053 % of the diagonal against 0.051 %
+for the global carrier alone. Two whole-problem alternatives were prototyped this way and dropped:
+the least-norm displacement over all bin means (mobility-weighted by ``4ρ̃(1−ρ̃)``; its linear
+steps pushed ρ̃ outside [0, 1] and crossed bin edges, and not even the global carrier converged),
+and one amplitude per bin over Cho's pushes, cross-effects solved (local carriers still dropped).
 """
 
 from __future__ import annotations
@@ -42,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from meshmark.carriers import Carrier, Geometry, analysis_surface, geometry, local_carrier, pair_fixed_point
-from meshmark.histogram import BinReading, bin_of, embed_bits, read_bits
+from meshmark.histogram import BinReading, embed_bits, read_bits
 
 #: Method "joint": the global carrier counts as marked when every bin reads with this margin
 #: (Cho's fixed point leaves some bins short of the full target, as the global method does;
@@ -97,154 +112,6 @@ def solve_step(n, pushes, *, eps: float = 0.02) -> np.ndarray:
     return np.linalg.solve(M, bvec[..., None])[..., 0]
 
 
-@dataclass(frozen=True)
-class BinRows:
-    """The linearised bin-mean constraints of one carrier (variant "mean", eq. 10–11).
-
-    Row ``k`` says ``Σ_i g_i·x_i = b_k`` over the vertices ``i`` of bin ``k``: ``g_i = w_i u_i /
-    (W_k h)`` is the gradient of the bin mean of ρ̃ in vertex ``i``'s position (``u_i`` the unit
-    vector from the origin, ``W_k`` the bin's weight, ``h`` the bin width), ``b_k`` the change that
-    takes the mean to its target ½ ± goal·α — or 0 for a bin already past it, which is then held
-    there. ``mobility`` is ``4ρ̃(1 − ρ̃)`` per vertex: 0 at a bin's edges, 1 in its middle.
-    """
-
-    vertices: np.ndarray      # (r,) vertices in readable bins
-    row: np.ndarray           # (r,) their bin (row within this carrier)
-    g: np.ndarray             # (r, 3)
-    b: np.ndarray             # (n_rows,)
-    mobility: np.ndarray      # (m,) over all of the carrier's vertices ``all_vertices``
-    all_vertices: np.ndarray
-
-
-def bin_rows(V, car: Carrier, bin_bits, strength: float, *, min_count: float,
-             goal: float = 1.1) -> BinRows:
-    """The constraints of :class:`BinRows` for carrier ``car`` at positions V."""
-    n_bits = bin_bits.size
-    rho = car.norms(V)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = (V[car.vertices] - car.origin) / np.where(rho > 0, rho, 1.0)[:, None]
-    lo, hi = car.rho_range
-    h = (hi - lo) / n_bits
-    index, x = bin_of(rho, lo, hi, n_bits)
-    w = car.weights
-    inside = index >= 0
-    W = np.bincount(index[inside], weights=w[inside], minlength=n_bits)
-    W2 = np.bincount(index[inside], weights=w[inside] ** 2, minlength=n_bits)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.bincount(index[inside], weights=(w * x)[inside], minlength=n_bits) / W
-        readable = (W2 > 0) & (W * W >= min_count * W2) & np.isfinite(mean)
-    sign = np.where(bin_bits == 1, 1.0, -1.0)
-    target = 0.5 + sign * goal * strength
-    b = np.where(sign * (target - mean) > 0, target - mean, 0.0)
-    b = np.where(readable, b, 0.0)
-    take = inside & readable[np.maximum(index, 0)]
-    k = index[take]
-    g = (w[take] / (W[k] * h))[:, None] * u[take]
-    mobility = np.where(inside, 4.0 * x * (1.0 - x), 1.0)
-    return BinRows(vertices=car.vertices[take], row=k, g=g, b=np.where(readable, b, 0.0),
-                   mobility=mobility, all_vertices=car.vertices)
-
-
-def solve_means(n: int, blocks: list[BinRows], *, floor: float = 0.05,
-                ridge: float = 1e-9) -> np.ndarray:
-    """The displacement of least mobility-weighted norm that meets every bin-mean row of every
-    carrier at once (the joint linearised problem of the module doc, issue's item 2):
-
-        min Σ_v |x_v|² / s_v   subject to   A x = b,
-
-    solved by its normal equations ``(A S Aᵀ) λ = b``, ``x = S Aᵀ λ`` — one dense system of one
-    row per bin and carrier (a few hundred), however many vertices. ``s_v`` is the smallest
-    mobility of ``v`` over the carriers that hold it (floored at ``floor``), so that vertices near a
-    bin edge of any carrier hardly move and seldom cross it. Returns (n, 3).
-    """
-    import scipy.sparse as sp
-
-    s = np.ones(n)
-    for blk in blocks:
-        np.minimum.at(s, blk.all_vertices, np.maximum(blk.mobility, floor))
-    rows, cols, vals, b = [], [], [], []
-    offset = 0
-    for blk in blocks:
-        r = offset + blk.row
-        for axis in range(3):
-            rows.append(r)
-            cols.append(3 * blk.vertices + axis)
-            vals.append(blk.g[:, axis])
-        b.append(blk.b)
-        offset += blk.b.size
-    if offset == 0:
-        return np.zeros((n, 3))
-    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(offset, 3 * n))
-    S = sp.diags(np.repeat(s, 3))
-    AS = A @ S
-    G = (AS @ A.T).toarray()
-    G[np.diag_indices_from(G)] += ridge * max(float(np.abs(np.diag(G)).max()), 1e-300)
-    lam = np.linalg.lstsq(G, np.concatenate(b), rcond=None)[0]
-    return np.asarray(AS.T @ lam).reshape(n, 3)
-
-
-def solve_amplitudes(n: int, parts) -> np.ndarray:
-    """One joint step over Cho's per-bin pushes: ``x = Σ_r λ_r e_r``, one amplitude per bin and
-    carrier, chosen so that every bin mean moves as its own push alone would move it, cross-effects
-    of the other carriers' pushes included (to first order):
-
-        Σ_r' (a_r · e_r') λ_r' = a_r · e_r   for every row r,
-
-    with ``e_r`` the displacement of bin r's power-map push (radial, zero at the bin's edges) and
-    ``a_r`` the gradient of bin r's mean. Alone, λ = 1 is Cho's embedding; where carriers overlap,
-    the amplitudes trade off so that none undoes another, without the per-vertex exact fits of
-    :func:`solve_step` (which turn nearly parallel demands into large tangential moves).
-
-    ``parts``: ``(vertices, row, g (r,3), e (r,3))`` per carrier: each vertex's bin, mean gradient
-    and push. Returns (n, 3).
-    """
-    import scipy.sparse as sp
-
-    rows_a, cols, va, ve = [], [], [], []
-    offset = 0
-    for idx, row, g, e in parts:
-        r = offset + row
-        for axis in range(3):
-            rows_a.append(r)
-            cols.append(3 * idx + axis)
-            va.append(g[:, axis])
-            ve.append(e[:, axis])
-        offset += int(row.max()) + 1 if row.size else 0
-    if offset == 0:
-        return np.zeros((n, 3))
-    r = np.concatenate(rows_a)
-    c = np.concatenate(cols)
-    A = sp.csr_matrix((np.concatenate(va), (r, c)), shape=(offset, 3 * n))
-    E = sp.csc_matrix((np.concatenate(ve), (c, r)), shape=(3 * n, offset))
-    G = (A @ E).toarray()
-    b = np.diag(G).copy()
-    live = np.abs(b) > 0
-    lam = np.zeros(offset)
-    if live.any():
-        lam[live] = np.linalg.lstsq(G[np.ix_(live, live)], b[live], rcond=None)[0]
-    return np.asarray(E @ lam).reshape(n, 3)
-
-
-def push_rows(V, car: Carrier, bin_bits, strength, *, min_count: float, variant: str):
-    """Cho's push of ``car`` split by bin, for :func:`solve_amplitudes`: ``(vertices, row, g, e)``
-    with ``row`` the bin, ``g`` the bin mean's gradient (variant "mean", eq. 10) and ``e`` the
-    power-map displacement."""
-    n_bits = bin_bits.size
-    d, u = push(V, car, bin_bits, strength, min_count=min_count, variant=variant)
-    rho = car.norms(V)
-    lo, hi = car.rho_range
-    h = (hi - lo) / n_bits
-    index, _ = bin_of(rho, lo, hi, n_bits)
-    inside = index >= 0
-    W = np.bincount(index[inside], weights=car.weights[inside], minlength=n_bits)
-    k = index[inside]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        g = (car.weights[inside] / (W[k] * h))[:, None] * u[inside]
-    e = d[inside, None] * u[inside]
-    return car.vertices[inside], k, np.nan_to_num(g), np.nan_to_num(e)
-
-
 def push(V, car: Carrier, bin_bits, strength, *, min_count: float, variant: str):
     """Norm changes that bring ``car``'s bins to their targets (eq. 11–12) from positions V."""
     rho = car.norms(V)
@@ -280,8 +147,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 accept: float = 0.5, rounds: int = 3, eps: float = 0.02,
                 damping: float = 0.7, geom0: Geometry | None = None,
                 global_carrier: Callable[[np.ndarray], Carrier] | None = None,
-                global_strength: float | None = None, solver: str = "power",
-                goal: float = 1.1, trace: list | None = None) -> LocalEmbedding:
+                global_strength: float | None = None,
+                trace: list | None = None) -> LocalEmbedding:
     """Write ``bin_bits`` into every local carrier of ``specs`` jointly (module doc).
 
     Steps: measure every carrier on the current positions (pair fixed point re-solved), stop when
@@ -363,25 +230,24 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 # held, not pushed again: bins that the local carriers' moves took below
                 # GLOBAL_HOLD of the target are brought back there, the others left alone
                 live.append((gcar, GLOBAL_HOLD * global_strength))
-            if solver == "means" and variant == "mean":
-                blocks = [bin_rows(V, car, bin_bits, a, min_count=0.6 * min_count, goal=goal)
-                          for car, a in live]
-                x = solve_means(len(V), blocks)
-            elif solver == "amplitudes":
-                parts = [push_rows(V, car, bin_bits, a, min_count=0.6 * min_count,
-                                   variant=variant) for car, a in live]
-                x = solve_amplitudes(len(V), parts)
-            else:
-                pushes = []
-                for car, a in live:
-                    d, u = push(V, car, bin_bits, a, min_count=0.6 * min_count, variant=variant)
-                    t = car.taper if car.taper is not None else np.ones(d.size)
-                    pushes.append((car.vertices, u, d, t))
-                x = solve_step(len(V), pushes, eps=eps)
+            # Where a local carrier holds a vertex, the global carrier's hold leaves it to the local
+            # one (weight 1 − the local taper): both demands on one vertex are nearly parallel
+            # where the carrier's origin lies towards the centroid, and meeting both there drove
+            # the two apart (bimba: the global margin fell from 0.5 to −0.6 while one local
+            # carrier was pushed, HD 0.85 %); the global bins are held by the other vertices.
+            cover = np.zeros(len(V))
+            for car, _ in live:
+                if car is not gcar:
+                    np.maximum.at(cover, car.vertices, car.taper)
+            pushes = []
+            for car, a in live:
+                d, u = push(V, car, bin_bits, a, min_count=0.6 * min_count, variant=variant)
+                t = car.taper if car.taper is not None else 1.0 - cover[car.vertices]
+                pushes.append((car.vertices, u, d, t))
+            x = solve_step(len(V), pushes, eps=eps)
             # a damped step: overlapping carriers' full steps overshoot each other and can cycle
             # (measured on bunny and spot: full steps left 1 of 4 and 2 of 5 carriers unconverged
             # after 10 steps, 0.7 × the step none)
-            # (the global carrier alone takes full steps: Cho's own fixed point converges)
             V = V + damping * x
             total_steps += 1
         ok = [w >= accept for w in worst]

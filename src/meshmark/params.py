@@ -10,6 +10,7 @@ METHODS = ("salient", "global", "local", "joint")
 VARIANTS = ("mean", "variance")
 CENTRES = ("centroid", "seed", "anchor")
 WEIGHTINGS = ("area", "count")
+ORDERS = ("largest", "smallest")
 #: α of eq. 11 when none is given. The local method's joint embedding converges reliably at 0.1 and
 #: not at 0.2 (measured on spot_9511v: the pair fixed points drift 3× more per step and the vertex
 #: displacement RMS triples, 0.039 % → 0.11 % of the diagonal); the others keep the paper's 0.2.
@@ -29,7 +30,9 @@ class Params:
     method : "salient" (the paper: salient points → geodesic Voronoi regions, the payload in every
         region), "global" (Cho et al. 2007: one region, the whole mesh), "local" (crop-resilient
         local carriers, :mod:`meshmark.carriers`, embedded jointly by :mod:`meshmark.embedding`)
-        or "joint" (Cho's whole-mesh carrier and the local carriers in one joint embedding).
+        or "joint" (the default: Cho's whole-mesh carrier and the local carriers in one joint
+        embedding — the global carrier keeps Cho's robustness to global attacks, the local ones
+        survive crops; see :func:`meshmark.embedding.embed_local` and docs/RESULTS.md).
     n_bits : payload length N, one bit per bin (the paper: 64).
     strength : α of eq. 11: bin means are pushed to ½ ± α; None: the method's default
         (:data:`DEFAULT_STRENGTH`).
@@ -82,11 +85,19 @@ class Params:
         Hausdorff distance up to 0.50 % of the diagonal (fandisk) against ≤ 0.21 %; at 0.5
         (prototype, before the analysis surface) one vertex served five or more carriers and the
         joint solve did not converge.
+    local_order : which stable carriers the embedder takes first, "largest" or "smallest" radius
+        (then separated greedily, see :func:`meshmark.carriers.choose_carriers`). Smallest first
+        packs more, smaller carriers, which crops leave whole more often: ``python
+        benchmarks/bench_crop.py --cuts 5 --method joint --set local_order=…`` (plane 10/30/50 %,
+        ball 50 %, of 5 each), bimba 0/0/0/0 → 4/4/2/2, fandisk 5/0/0/0 → 5/5/3/0, casting
+        5/1/0/0 → 5/2/1/0, bunny / spot / elephant within ±1 of each other (the largest-first
+        run was made before the global carrier's hold left local carriers' vertices to them,
+        which kept more carriers on bimba by itself: 1 → 2 of 3 on one payload).
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.carriers.analysis_surface`); bins are read on V.
     """
 
-    method: str = "salient"
+    method: str = "joint"
     n_bits: int = 64
     strength: float | None = None
     variant: str = "mean"
@@ -110,10 +121,11 @@ class Params:
     local_band: tuple[float, float] = (0.10, 0.22)
     local_separation: float = 1.2
     local_smoothing: float = 1.0
+    local_order: str = "smallest"
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
-                              ("weighting", WEIGHTINGS)):
+                              ("weighting", WEIGHTINGS), ("local_order", ORDERS)):
             if getattr(self, name) not in allowed:
                 raise MeshmarkError(f"{name} must be one of {', '.join(allowed)}, "
                                     f"not {getattr(self, name)!r}")

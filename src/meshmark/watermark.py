@@ -72,7 +72,6 @@ from meshmark.carriers import (
     choose_carriers,
     find_pairs,
     geometry,
-    local_carrier,
 )
 from meshmark.detection import (
     Detection,
@@ -223,6 +222,7 @@ class EmbedReport:
     regions: tuple[RegionReport, ...]
     max_displacement: float
     bbox_diagonal: float
+    n_tried: int | None = None  # local / joint: carriers embedded (reported: those that read back)
 
     @property
     def n_regions(self) -> int:
@@ -245,6 +245,7 @@ class EmbedReport:
             "max_displacement": self.max_displacement,
             "max_displacement_relative": self.max_displacement / self.bbox_diagonal,
             "bbox_diagonal": self.bbox_diagonal,
+            "n_tried": self.n_tried if self.n_tried is not None else self.n_regions,
             "regions": [r.__dict__.copy() for r in self.regions],
         }
 
@@ -429,11 +430,11 @@ def _choose_local(geom, params: Params) -> list[CarrierSpec]:
     c, p, R = find_pairs(geom, search)
     lo, hi = params.local_band
     for band in ((lo, hi), (hi, search.radius_max / 1.05)):
-        sel = choose_carriers(geom, c, p, R, search, radius_band=band,
-                              separation=params.local_separation)
-        specs = [CarrierSpec(c[i], p[i], float(R[i])) for i in sel]
         # a margin over what the extractor requires: the capacity moves with the mark
-        specs = [s for s in specs if _local_capacity(geom, s, search) >= 1.1 * params.min_capacity]
+        sel = choose_carriers(geom, c, p, R, search, radius_band=band,
+                              separation=params.local_separation, order=params.local_order,
+                              min_capacity=1.1 * params.min_capacity, min_search_stability=1.0)
+        specs = [CarrierSpec(c[i], p[i], float(R[i])) for i in sel]
         if specs:
             return specs
     return []
@@ -509,14 +510,9 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
         passes=res.steps, regions=tuple(reports),
         max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
+        n_tried=len(specs) + joint,
     )
     return marked, report
-
-
-def _local_capacity(geom, spec, search) -> float:
-    car = local_carrier(geom, spec.centre, spec.partner, spec.radius,
-                        taper_start=search.taper_start)
-    return car.capacity
 
 
 def _extract_global(V, F, key, params: Params) -> Extraction:
