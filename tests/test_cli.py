@@ -143,7 +143,7 @@ def test_bench_writes_tables_and_plots(tmp_path):
     assert "Table I" in md and "Table II" in md and "Table III" in md
     saved = json.loads((tmp_path / "results.json").read_text())
     run = saved["meshes"][0]
-    assert set(run["methods"]) == {"salient", "global", "local"}
+    assert set(run["methods"]) == {"joint", "salient", "global", "local"}
     for entry in run["methods"].values():
         assert entry["table"]["none"]["max_correlation"] == pytest.approx(1.0)
         assert entry["table"]["none"]["detected"]

@@ -154,8 +154,9 @@ def test_p_values_of_unmarked_readings_are_conservative(unmarked_readings):
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
 
+@pytest.mark.parametrize("method", ["local", "joint"])
 @pytest.mark.parametrize("name", ["bunny_npm", "casting"])
-def test_small_or_high_genus_real_meshes_read_back_or_refuse(name):
+def test_small_or_high_genus_real_meshes_read_back_or_refuse(name, method):
     # issue 8: a 1.8k-vertex mesh and casting (genus 9) — every reported carrier reads back and the
     # mark is detected, or embed refuses (exit 2 in the CLI); never a mark nobody can read
     path = SHARED / f"{name}.ply"
@@ -165,11 +166,11 @@ def test_small_or_high_genus_real_meshes_read_back_or_refuse(name):
 
     mesh = load_mesh(path)
     bits = np.random.default_rng(5).integers(0, 2, 64)
-    params = Params(method="local")
+    params = Params(method=method)
     try:
         W, report = embed_arrays(mesh.vertices, mesh.faces, bits, key=KEY, params=params)
     except MeshmarkError as exc:
-        assert "local carriers" in str(exc)
+        assert "carrier" in str(exc)
         return
     assert report.n_marked_regions >= 1
     assert all(r.errors == 0 and r.marked for r in report.regions)

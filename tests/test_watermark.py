@@ -184,7 +184,7 @@ def test_package_exports_the_main_api():
 @pytest.mark.parametrize("centre", ["anchor", "seed"])
 def test_other_region_centres_round_trip(centre):
     V, F = _bumpy_sphere(seed=2)
-    params = Params(centre=centre)
+    params = Params(method="salient", centre=centre)
     V1, report = embed_arrays(V, F, PAYLOAD, params=params)
     assert report.all_bits_read_back
     det = detect_from(extract_arrays(V1, F, params=params), PAYLOAD, params)

@@ -452,6 +452,16 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
         progress("finding local carriers")
     specs = _choose_local(geom, params)
     lo = params.local_band[0]
+    measure_global = _global_measure(F, params) if joint else None
+    held = measure_global(V0).capacity if joint else 0.0
+    if joint and held < params.min_capacity:
+        measure_global = None  # too small for the global carrier: the local ones alone, if any
+        if not specs:
+            raise MeshmarkError(
+                f"mesh too small to hold {params.n_bits} bits: it has {int(held)} effective "
+                f"vertices, a carrier needs at least {params.min_capacity} "
+                f"({params.min_bin_count} per bin)")
+    joint = measure_global is not None
     if not specs and not joint:
         raise MeshmarkError(
             f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
@@ -463,7 +473,7 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
                       min_count=params.min_bin_count, variant=params.variant,
                       gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
                       range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
-                      geom0=geom, global_carrier=_global_measure(F, params) if joint else None,
+                      geom0=geom, global_carrier=measure_global,
                       global_strength=params.strength, **(_JOINT_STEPS if joint else {}))
     marked = res.V
     if progress:
@@ -502,9 +512,10 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
             radius=float(found[j].spec.radius)))
     if not reports:
         what = "any carrier" if joint else "any local carrier"
+        hint = "" if params.method == "joint" else "; try --method joint or global"
         raise MeshmarkError(
             f"could not mark {what} so that the blind extractor finds it ({len(specs)} local "
-            f"tried); nothing written; try --method global")
+            f"tried{', and the global one' if joint else ''}); nothing written{hint}")
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     report = EmbedReport(
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
