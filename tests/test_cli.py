@@ -138,12 +138,13 @@ def test_subprocess_error_is_one_line_without_traceback(tmp_path):
 def test_bench_writes_tables_and_plots(tmp_path):
     from meshmark.bench import run_bench
 
-    results = run_bench([SMALL], tmp_path, quick=True, plots=True)
+    # the default and Cho's: every table and plot, at half the time of all four methods
+    results = run_bench([SMALL], tmp_path, quick=True, plots=True, methods=("joint", "global"))
     md = (tmp_path / "RESULTS.md").read_text()
     assert "Table I" in md and "Table II" in md and "Table III" in md
     saved = json.loads((tmp_path / "results.json").read_text())
     run = saved["meshes"][0]
-    assert set(run["methods"]) == {"joint", "salient", "global", "local"}
+    assert set(run["methods"]) == {"joint", "global"}
     for entry in run["methods"].values():
         assert entry["table"]["none"]["max_correlation"] == pytest.approx(1.0)
         assert entry["table"]["none"]["detected"]

@@ -131,7 +131,7 @@ def _score(V, F, payload, params: Params) -> dict:
 
 
 def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None,
-               base: Params | None = None) -> dict:
+               base: Params | None = None, methods=METHODS) -> dict:
     """Everything the bench measures on one mesh, every method (a method that cannot mark the
     mesh is recorded as ``{"not_marked": reason}``)."""
     mesh = load_mesh(path)
@@ -141,7 +141,7 @@ def bench_mesh(path: Path, *, quick: bool, seed: int = 0, progress=None,
     n_samples = 100_000 if quick else 400_000
     result = {"mesh": str(path), "name": path.name, "n_vertices": len(V0), "n_faces": len(F0),
               "payload": to_hex(payload), "methods": {}}
-    for method in METHODS:
+    for method in methods:
         params = (base or Params()).replace(method=method)
         t0 = time.perf_counter()
         try:
@@ -364,12 +364,12 @@ def default_meshes(shared: Path | None = None) -> list[Path]:
 
 def run_bench(meshes: list[Path], out: Path, *, quick: bool, seed: int = 0, command: str = "",
               params: Params | None = None,
-              progress=None, plots: bool = True) -> dict:
+              progress=None, plots: bool = True, methods=METHODS) -> dict:
     """Run the bench on ``meshes`` and write results.json, RESULTS.md and plots into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    runs = [bench_mesh(Path(m), quick=quick, seed=seed, progress=progress, base=params)
-            for m in meshes]
+    runs = [bench_mesh(Path(m), quick=quick, seed=seed, progress=progress, base=params,
+                       methods=methods) for m in meshes]
     results = {"command": command or "meshmark bench", "quick": quick, "seed": seed,
                "date": time.strftime("%Y-%m-%d"), "meshes": runs,
                "params": (params or Params()).to_dict()}

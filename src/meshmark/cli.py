@@ -383,13 +383,21 @@ def _cmd_bench(args) -> int:
             bar.set_description_str(f"meshmark bench: {stage}")
             bar.update(0)
 
+    from meshmark.params import METHODS
+
+    methods = tuple(args.methods.split(",")) if args.methods else METHODS
+    bad = [m for m in methods if m not in METHODS]
+    if bad or not methods:
+        raise MeshmarkError(f"--methods takes a comma-separated subset of {','.join(METHODS)}, "
+                            f"not {args.methods!r}")
     command = "meshmark bench " + " ".join(
         ([str(m) for m in args.meshes]) + ["--out", str(args.out)] + (["--quick"] if args.quick else [])
-        + ([] if args.strength is None else ["--strength", str(args.strength)]))
+        + ([] if args.strength is None else ["--strength", str(args.strength)])
+        + ([] if not args.methods else ["--methods", args.methods]))
     try:
         params = None if args.strength is None else _params(args)
         results = run_bench(meshes, out, quick=args.quick, seed=args.seed, command=command,
-                            progress=update, params=params)
+                            progress=update, params=params, methods=methods)
     finally:
         if bar is not None:
             bar.close()
@@ -414,6 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="bench-out", help="output directory (default bench-out)")
     p.add_argument("--quick", action="store_true", help="two strengths per attack family, fewer samples")
     p.add_argument("--seed", type=int, default=0, help="payload and attack seed")
+    p.add_argument("--methods", default=None, metavar="M1,M2",
+                   help="methods to bench (default: all, joint,salient,global,local)")
     p.add_argument("--strength", type=float, default=None,
                    help="alpha of eq. 11 (default 0.2, the local carriers of joint 0.1; 0.1 for "
                         "--method local)")
