@@ -35,7 +35,8 @@ def main() -> None:
     # First call: numba kernels are loaded from cache (or compiled) here, not in the timings.
     warm = load_mesh(SHARED / "bunny_npm.ply")
     t = time.perf_counter()
-    extract_arrays(warm.vertices, warm.faces)
+    extract_arrays(warm.vertices, warm.faces, params=Params(method="salient"))
+    extract_arrays(warm.vertices, warm.faces, params=Params(method="joint"))
     print(f"first call (numba cache load / compile): {time.perf_counter() - t:.2f} s\n")
     payload = np.random.default_rng(0).integers(0, 2, 64)
     print(f"{'mesh':16} {'V':>7} {'method':8} {'regions':>7} {'passes':>6} {'erased':>6} {'errors':>6} "
@@ -43,7 +44,7 @@ def main() -> None:
     for name in names:
         mesh = load_mesh(SHARED / f"{name}.ply")
         V, F = mesh.vertices, mesh.faces
-        for method in ("salient", "global", "local"):
+        for method in ("joint", "salient", "global", "local"):
             params = Params(method=method)
             t = time.perf_counter()
             V1, rep = embed_arrays(V, F, payload, params=params)
@@ -52,9 +53,10 @@ def main() -> None:
             ext = extract_arrays(V1, F, params=params)
             t_extract = time.perf_counter() - t
             det = detect_from(ext, payload, params)
-            # local: the minimum over the carriers found marked, not over every fixed point read
+            # local / joint: the minimum over the carriers found marked, not over every fixed
+            # point read
             shown = [r.correlation for r in det.regions
-                     if r.partition == 0 and (method != "local" or r.detected)]
+                     if r.partition == 0 and (method not in ("local", "joint") or r.detected)]
             hd = surface_distances(V, F, V1, F, n_samples=100_000).hausdorff_relative
             print(f"{name:16} {len(V):7d} {method:8} {rep.n_regions:7d} {rep.passes:6d} "
                   f"{sum(r.erasures for r in rep.regions):6d} {sum(r.errors for r in rep.regions):6d} "
