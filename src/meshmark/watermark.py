@@ -2,7 +2,9 @@
 
 ``method="local"`` chooses local carriers (:mod:`meshmark.carriers`), embeds them jointly
 (:mod:`meshmark.embedding`) and verifies with the blind reader (:mod:`meshmark.detection`); the
-functions of this module route it there. What follows is the paper's method (and Cho's global one),
+default ``method="joint"`` does the same with Cho's whole-mesh carrier in the same embedding (marked
+first, then held while the local carriers are pushed) and reads it beside them; the functions of
+this module route both there. What follows is the paper's method (and Cho's global one),
 whose regions live in :mod:`meshmark.regions` and whose closed-loop embedding is here; the decision
 for every method is :func:`meshmark.detection.detect_from`.
 
