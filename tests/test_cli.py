@@ -215,3 +215,11 @@ def test_embed_and_detect_local_on_a_real_mesh(tmp_path, capsys):
     # the unmarked original is not detected (exit 1)
     assert main(["detect", str(src), "--payload", PAYLOAD, "--key", "k", "--method", "local",
                  "--quiet"]) == 1
+
+
+@pytest.mark.parametrize("command", ["info", "salient", "regions"])
+def test_every_command_accepts_quiet(command, capsys):
+    # issue 11: the README says every command takes --quiet
+    assert main([command, str(SMALL), "--json", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and json.loads(captured.out)

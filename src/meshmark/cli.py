@@ -455,6 +455,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="mesh statistics: counts, components, boundaries, genus")
     p.add_argument("mesh", metavar="MESH")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true",
+                   help="accepted by every command; info writes nothing on stderr anyway")
     p.set_defaults(func=_cmd_info)
 
     p = sub.add_parser("attack", help="apply one benchmark attack to a mesh (for robustness tests)")
@@ -484,6 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("salient", help="salient points: persistent maxima of the ADF (eq. 5)")
     p.add_argument("mesh", metavar="MESH")
+    p.add_argument("--quiet", action="store_true",
+                   help="accepted by every command; salient writes nothing on stderr anyway")
     p.add_argument("--n-points", type=int, default=6, help="maximum number of points (default 6)")
     p.add_argument("--t", type=float, default=None,
                    help="diffusion time in units of 1/lambda2 (default: saliency.DEFAULT_T)")
@@ -495,6 +499,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("regions", help="geodesic Voronoi regions around the salient points")
     p.add_argument("mesh", metavar="MESH")
+    p.add_argument("--quiet", action="store_true",
+                   help="accepted by every command; regions writes nothing on stderr anyway")
     p.add_argument("--json", action="store_true", help="one JSON summary object on stdout")
     p.add_argument("--out", metavar="COLOURED.ply", default=None,
                    help="write a copy with per-vertex region colours")
