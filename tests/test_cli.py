@@ -223,3 +223,19 @@ def test_every_command_accepts_quiet(command, capsys):
     assert main([command, str(SMALL), "--json", "--quiet"]) == 0
     captured = capsys.readouterr()
     assert captured.err == "" and json.loads(captured.out)
+
+
+@pytest.mark.parametrize("method", ["joint", "salient", "global", "local"])
+def test_zero_area_mesh_is_one_line_without_warnings(method, tmp_path):
+    # issue 11: the error was right but numpy RuntimeWarnings came with it
+    src = tmp_path / "flat.ply"
+    src.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                   "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                   "end_header\n0 0 0\n1 0 0\n2 0 0\n3 0 1 2\n")
+    for args in (["embed", str(src), str(tmp_path / "o.ply")], ["detect", str(src)]):
+        proc = subprocess.run(
+            [sys.executable, "-m", "meshmark.cli", *args, "--payload", PAYLOAD, "--method", method],
+            capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2
+        assert proc.stderr == "meshmark: error: mesh has zero surface area\n"
+    assert not (tmp_path / "o.ply").exists()

@@ -32,6 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from meshmark.carriers import tail_mean
+from meshmark.errors import MeshmarkError
 from meshmark.geodesic import _check_mesh, _check_sources, fast_marching
 from meshmark.mesh import check_arrays
 from meshmark.params import Params
@@ -189,6 +190,8 @@ def _base_weights(S, F, params: Params) -> np.ndarray:
     if params.weighting == "count":
         return np.ones(len(S))
     a = np.asarray(lumped_mass(S, F).diagonal(), dtype=np.float64)
+    if not (a > 0).any():
+        raise MeshmarkError("mesh has zero surface area")
     return a / a[a > 0].mean()
 
 
