@@ -64,12 +64,23 @@ def run(path: str, cuts: int, method: str, strength: float | None, seed: int,
             crop = attacks.crop_plane if kind == "plane" else attacks.crop_ball
             W2, F2 = crop(W, F, frac, seed=s)
             V2, G2 = crop(V, F, frac, seed=s)
-            hit += detect_arrays(W2, F2, bits, key=key, params=params).detected
-            fp += detect_arrays(V2, G2, bits, key=key, params=params).detected
+            hit += _detected(W2, F2, bits, key, params)
+            fp += _detected(V2, G2, bits, key, params)
         label = f"{kind} {int(frac * 100)}%" + (" kept" if kind == "ball" else " cut")
         lines.append(f"{name:16}   {label:13} detected {hit:3d}/{cuts:<3d} unmarked detected "
                      f"{fp}/{cuts}")
     return "\n".join(lines) + "\n"
+
+
+def _detected(V, F, bits, key, params) -> bool:
+    """detect, with a crop too small to read counted as not detected."""
+    from meshmark.errors import MeshmarkError
+    from meshmark.watermark import detect_arrays
+
+    try:
+        return detect_arrays(V, F, bits, key=key, params=params).detected
+    except MeshmarkError:
+        return False
 
 
 def main() -> None:

@@ -239,3 +239,18 @@ def test_zero_area_mesh_is_one_line_without_warnings(method, tmp_path):
         assert proc.returncode == 2
         assert proc.stderr == "meshmark: error: mesh has zero surface area\n"
     assert not (tmp_path / "o.ply").exists()
+
+
+def test_detect_on_a_mesh_too_small_to_read_says_so(tmp_path):
+    # issue 11: it answered "not detected" (exit 1) from bins too sparse to mean anything
+    import trimesh
+
+    src = tmp_path / "tiny.ply"
+    trimesh.creation.icosphere(subdivisions=1).export(src)
+    for command in (["detect", str(src), "--payload", PAYLOAD], ["extract", str(src)]):
+        for method in ("joint", "salient"):
+            proc = subprocess.run([sys.executable, "-m", "meshmark.cli", *command, "--method",
+                                   method], capture_output=True, text=True, timeout=120)
+            assert proc.returncode == 2
+            assert proc.stderr.startswith("meshmark: error: mesh too small to read")
+            assert proc.stderr.count("\n") == 1

@@ -111,7 +111,13 @@ def grid_attacks(quick: bool) -> list[Attack]:
 
 def _score(V, F, payload, params: Params) -> dict:
     t0 = time.perf_counter()
-    ext = extract_arrays(V, F, params=params)
+    try:
+        ext = extract_arrays(V, F, params=params)
+    except MeshmarkError as exc:  # an attack left too little to read: scored as not detected
+        return {"max_correlation": 0.0, "n_detected_regions": 0, "n_regions": 0,
+                "detected": False, "false_positive_probability": 1.0, "ber_best_region": 1.0,
+                "ber_consensus": 1.0, "seconds": time.perf_counter() - t0,
+                "unreadable": str(exc)}
     det = detect_from(ext, payload, params)
     best = max(det.regions, key=lambda r: r.correlation, default=None)
     ber_best = 1.0

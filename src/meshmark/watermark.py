@@ -357,6 +357,7 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     region read. The consensus is voted by the default partition only.
     """
     V, F = check_arrays(V, F)
+    _check_readable(V, F, params)
     if params.method in ("local", "joint"):
         return _extract_local(V, F, key, params, progress)
     parts = analyse_partitions(V, F, params, counts=list(params.alternative_counts),
@@ -385,6 +386,19 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
                                   margin=margin, partition=part))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
                       consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
+
+
+def _check_readable(V, F, params: Params) -> None:
+    """A suspect too small for any carrier of the payload cannot be read at all: say so (an error)
+    rather than answer "not detected" from bins too sparse to mean anything. The whole mesh's
+    effective vertex count bounds every region's and carrier's."""
+    (whole,) = analyse(V, F, _global_params(params))
+    w = whole.weights
+    held = float(w.sum() ** 2 / (w * w).sum()) if (w * w).sum() > 0 else 0.0
+    if held < params.min_capacity:
+        raise MeshmarkError(
+            f"mesh too small to read a {params.n_bits}-bit mark: {int(held)} effective vertices, "
+            f"a carrier needs at least {params.min_capacity}; nothing could be read")
 
 
 def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
