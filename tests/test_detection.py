@@ -27,12 +27,17 @@ PARAMS = Params(method="local", n_bits=32, local_band=(0.1, 0.25))
 KEY = "test-key"
 
 
+def _marked_bumpy(params: Params, payload_seed: int):
+    """A 10k-vertex bumpy sphere marked with a random 32-bit payload: (V, F, W, bits, report)."""
+    V, F = bumpy(5, seed=5)
+    bits = np.random.default_rng(payload_seed).integers(0, 2, 32)
+    W, report = embed_arrays(V, F, bits, key=KEY, params=params)
+    return V, F, W, bits, report
+
+
 @pytest.fixture(scope="module")
 def marked():
-    V, F = bumpy(5, seed=5)
-    bits = np.random.default_rng(7).integers(0, 2, 32)
-    W, report = embed_arrays(V, F, bits, key=KEY, params=PARAMS)
-    return V, F, W, bits, report
+    return _marked_bumpy(PARAMS, 7)
 
 
 def test_embed_reports_only_carriers_that_read_back(marked):
@@ -185,10 +190,7 @@ JOINT = Params(method="joint", n_bits=32, local_band=(0.1, 0.25))
 
 @pytest.fixture(scope="module")
 def joint_marked():
-    V, F = bumpy(5, seed=5)
-    bits = np.random.default_rng(8).integers(0, 2, 32)
-    W, report = embed_arrays(V, F, bits, key=KEY, params=JOINT)
-    return V, F, W, bits, report
+    return _marked_bumpy(JOINT, 8)
 
 
 def test_joint_marks_the_global_carrier_and_local_ones(joint_marked):

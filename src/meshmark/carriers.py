@@ -45,7 +45,7 @@ Per-mesh data (areas, normals, diagonal, a spatial grid) are computed once in :c
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit, prange
@@ -699,8 +699,8 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
         return hits
     tol = 1e-5 * geom.diagonal
     for f in phases:
-        shifted = LocalSearch(**{**search.__dict__, "radius_min": search.radius_min * f,
-                                 "radius_max": search.radius_max * f})
+        shifted = replace(search, radius_min=search.radius_min * f,
+                          radius_max=search.radius_max * f)
         c2, _, R2 = find_pairs(geom, shifted)
         if len(R2) == 0:
             continue

@@ -41,7 +41,8 @@ global carrier is marked first, alone, by Cho's fixed point (the original re-mar
 and range measured on the last marked mesh, as the global method does — accumulating pushes instead
 cost 33 % more RMS distortion), until every bin reads with margin ``GLOBAL_MARGIN``; then the local
 carriers are pushed while the global one is *held* (bins the local moves take below
-``GLOBAL_HOLD`` of its target are pushed back there, one more row in the per-vertex solve). Measured
+``GLOBAL_HOLD`` of its target are pushed back there, one more row in the per-vertex solve, weighted
+1 − the local taper so that a local carrier's own vertices are left to it). Measured
 (spot): all 5 local carriers converge, RMS surface distance 0.053 % of the diagonal against 0.051 %
 for the global carrier alone. Two whole-problem alternatives were prototyped this way and dropped:
 the least-norm displacement over all bin means (mobility-weighted by ``4ρ̃(1−ρ̃)``; its linear
@@ -65,6 +66,8 @@ from meshmark.histogram import BinReading, embed_bits, read_bits
 #: at GLOBAL_HOLD of the target.
 GLOBAL_MARGIN = 0.5
 GLOBAL_HOLD = 0.6
+#: At most this many of Cho's fixed-point steps for the global carrier before the local ones start.
+GLOBAL_STEPS = 8
 
 
 @dataclass(frozen=True)
@@ -161,10 +164,11 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     ``geom0``: the analysis-surface geometry of V0 if the caller has it (every round starts there).
 
     ``global_carrier``: when given, ``global_carrier(V)`` measures Cho's whole-mesh carrier on
-    positions V (method ``joint``), and its bins are pushed to ``global_strength`` in the same
-    per-vertex solves, one more constraint per vertex: the global and local carriers are written
-    by one displacement field, each re-measured every step, and the loop stops only when every
-    bin of both reads with margin. The global carrier is never dropped.
+    positions V (method ``joint``), marked first at ``global_strength`` by Cho's fixed point (at
+    most ``GLOBAL_STEPS``, until every bin reads with margin ``GLOBAL_MARGIN``), then held at
+    ``GLOBAL_HOLD`` of its target in the local carriers' per-vertex solves, on the vertices outside
+    them (module doc). The loop stops when every local bin reads with margin 0.95 and every global
+    one with ``GLOBAL_MARGIN``. The global carrier is never dropped.
     """
     V0 = np.asarray(V0, dtype=np.float64)
     if geom0 is None:
@@ -181,9 +185,9 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
             break
         V = V0.copy()
         cur = list(active)
-        global_done = False
+        global_done = global_carrier is None
         budget = max_steps
-        for step in range(max_steps + 8 + 1):
+        for step in range(max_steps + GLOBAL_STEPS + 1):
             geom = geom0 if step == 0 else geometry(analysis_surface(V, F, smoothing), F)
             cars, worst = [], []
             for i, s in enumerate(cur):
@@ -210,11 +214,10 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
             # Coarse before fine: the global carrier's push moves vertices by about one local bin
             # width, so while it is still large the local bins are not pushed (their linearised
             # rows would be meaningless); once it reads with margin, its corrections are small.
-            settled = gcar is None or gworst >= GLOBAL_MARGIN or global_done or step >= 8
-            if settled and not global_done and gcar is not None:
+            if not global_done and (gworst >= GLOBAL_MARGIN or step >= GLOBAL_STEPS):
+                global_done = True
                 budget = step + max_steps  # the local carriers get their full budget from here
-            global_done = settled
-            if not settled:
+            if not global_done:
                 # the global carrier alone: Cho's fixed point — the original marked again with the
                 # centre and range measured on the last marked mesh (as the global method does);
                 # pushing the marked mesh again instead piled the steps up (spot: RMS +33 %)
@@ -225,7 +228,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 total_steps += 1
                 continue
             live = [(car, strength) for car, w in zip(cars, worst, strict=True)
-                    if settled and car is not None and np.isfinite(w)]
+                    if car is not None and np.isfinite(w)]
             if gcar is not None:
                 # held, not pushed again: bins that the local carriers' moves took below
                 # GLOBAL_HOLD of the target are brought back there, the others left alone

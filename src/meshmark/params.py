@@ -87,12 +87,14 @@ class Params:
         joint solve did not converge.
     local_order : which stable carriers the embedder takes first, "largest" or "smallest" radius
         (then separated greedily, see :func:`meshmark.carriers.choose_carriers`). Smallest first
-        packs more, smaller carriers, which crops leave whole more often: ``python
-        benchmarks/bench_crop.py --cuts 5 --method joint --set local_order=…`` (plane 10/30/50 %,
-        ball 50 %, of 5 each), bimba 0/0/0/0 → 4/4/2/2, fandisk 5/0/0/0 → 5/5/3/0, casting
-        5/1/0/0 → 5/2/1/0, bunny / spot / elephant within ±1 of each other (the largest-first
-        run was made before the global carrier's hold left local carriers' vertices to them,
-        which kept more carriers on bimba by itself: 1 → 2 of 3 on one payload).
+        was meant to pack more, smaller carriers, which crops leave whole more often; measured
+        like for like it hardly matters: ``python benchmarks/bench_crop.py MESH --cuts 5 --method
+        joint --set local_order=largest`` (plane 10/30/50 %, ball 50 %, of 5 each) gives bimba
+        5/5/3/3 and fandisk 5/4/1/1, against 5/5/2/3 and 5/4/3/0 for smallest first (the same
+        command at the default, one commit earlier in the search code: 3 grid phases instead
+        of 1). An earlier pair of runs that seemed to show a large gain mixed in the fix of the
+        global carrier's hold. The default stays "smallest" because the published figures were
+        measured with it.
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.carriers.analysis_surface`); bins are read on V.
     """

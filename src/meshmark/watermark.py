@@ -360,6 +360,11 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     _check_readable(V, F, params)
     if params.method in ("local", "joint"):
         return _extract_local(V, F, key, params, progress)
+    return _extract_regions(V, F, key, params, progress)
+
+
+def _extract_regions(V, F, key, params: Params, progress: Progress = None) -> Extraction:
+    """The salient and global methods' extraction (:func:`extract_arrays`), on checked arrays."""
     parts = analyse_partitions(V, F, params, counts=list(params.alternative_counts),
                                progress=progress)
     if progress:
@@ -393,8 +398,7 @@ def _check_readable(V, F, params: Params) -> None:
     rather than answer "not detected" from bins too sparse to mean anything. The whole mesh's
     effective vertex count bounds every region's and carrier's."""
     (whole,) = analyse(V, F, _global_params(params))
-    w = whole.weights
-    held = float(w.sum() ** 2 / (w * w).sum()) if (w * w).sum() > 0 else 0.0
+    held = whole.capacity
     if held < params.min_capacity:
         raise MeshmarkError(
             f"mesh too small to read a {params.n_bits}-bit mark: {int(held)} effective vertices, "
@@ -477,20 +481,21 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
                 f"mesh too small to hold {params.n_bits} bits: it has {int(held)} effective "
                 f"vertices, a carrier needs at least {params.min_capacity} "
                 f"({params.min_bin_count} per bin)")
-    joint = measure_global is not None
-    if not specs and not joint:
+    with_global = measure_global is not None
+    if not specs and not with_global:
         raise MeshmarkError(
             f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
             f"stable carrier of radius {lo:g}-{search.radius_max / 1.05:.3g} x the diagonal holds "
             f"{params.min_capacity} vertices ({params.min_bin_count} per bin); try --method global")
     if progress:
-        progress(f"embedding {len(specs)} local carriers" + (" and the global one" if joint else ""))
+        progress(f"embedding {len(specs)} local carriers"
+                 + (" and the global one" if with_global else ""))
     res = embed_local(V0, F, bin_bits, specs, strength=params.carrier_strength,
                       min_count=params.min_bin_count, variant=params.variant,
                       gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
                       range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                       geom0=geom, global_carrier=measure_global,
-                      global_strength=params.strength, **(_JOINT_STEPS if joint else {}))
+                      global_strength=params.strength, **(_JOINT_STEPS if with_global else {}))
     marked = res.V
     if progress:
         progress("verifying with the blind extractor")
@@ -499,7 +504,7 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
                        range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                        min_capacity=params.min_capacity, geom=res.geom)
     ext = local_extraction(found, key, params)
-    glob = _extract_global(marked, F, key, params) if joint else None
+    glob = _extract_global(marked, F, key, params) if with_global else None
     if glob is not None:
         ext = merge_extractions(params.method, glob, ext)
     det = detect_from(ext, bits, params)
@@ -527,24 +532,24 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
             errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
             radius=float(found[j].spec.radius)))
     if not reports:
-        what = "any carrier" if joint else "any local carrier"
-        hint = "" if params.method == "joint" else "; try --method joint or global"
+        what = "any carrier" if with_global else "any local carrier"
+        hint = "" if joint else "; try --method joint or global"
         raise MeshmarkError(
             f"could not mark {what} so that the blind extractor finds it ({len(specs)} local "
-            f"tried{', and the global one' if joint else ''}); nothing written{hint}")
+            f"tried{', and the global one' if with_global else ''}); nothing written{hint}")
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     report = EmbedReport(
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
         passes=res.steps, regions=tuple(reports),
         max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
-        n_tried=len(specs) + joint,
+        n_tried=len(specs) + with_global,
     )
     return marked, report
 
 
 def _extract_global(V, F, key, params: Params) -> Extraction:
     """The global carrier's reading inside method "joint" (method "global"'s extraction)."""
-    ext = extract_arrays(V, F, key=key, params=_global_params(params))
+    ext = _extract_regions(V, F, key, _global_params(params))
     return replace(ext, regions=tuple(replace(r, kind="global") for r in ext.regions))
 
 
