@@ -10,6 +10,7 @@ from shapes import bumpy, icosphere
 from meshmark import attacks
 from meshmark.carriers import (
     LocalSearch,
+    _most_separated,
     ball,
     choose_carriers,
     find_pairs,
@@ -19,6 +20,7 @@ from meshmark.carriers import (
     mean_shift,
     pair_fixed_point,
     pair_stability,
+    proxy_geometry,
     search_stability,
     tail_mean,
     tail_weights,
@@ -230,3 +232,97 @@ def test_choose_carriers_orders_filters_and_separates(bumpy_search):
             for b in range(a):
                 assert (np.linalg.norm(c[sel[a]] - c[sel[b]])
                         > 1.2 * min(R[sel[a]], R[sel[b]]))
+
+
+def test_proxy_keeps_area_and_first_moment_and_ball_means():
+    V, F = bumpy(sub=5)
+    g = geometry(V, F)
+    h = 0.02 * g.diagonal
+    pg = proxy_geometry(g, h)
+    assert len(pg.V) < len(V) / 3
+    assert pg.total_area == pytest.approx(g.total_area, rel=1e-12)
+    assert np.allclose((pg.area[:, None] * pg.V).sum(0), (g.area[:, None] * g.V).sum(0),
+                       atol=1e-10)
+    # a ball of radius R ≫ h: its tapered mean moves by a small fraction of h only
+    starts = V[::997]
+    R = 0.15 * g.diagonal
+    one = mean_shift(g, starts, R, iters=1)
+    two = mean_shift(pg, starts, R, iters=1)
+    assert np.nanmax(np.linalg.norm(one - two, axis=1)) < 0.1 * h
+
+
+def test_proxy_search_returns_exact_fixed_points_of_the_mesh(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    assert s.proxy_cell > 0 and len(R) > 10
+    for i in range(len(R)):
+        C = mean_shift(g, np.array([c[i], p[i]]), float(R[i]), tol=1e-13, iters=1)
+        assert np.linalg.norm(C[0] - c[i]) < 1e-8 * R[i]
+        assert np.linalg.norm(C[1] - p[i]) < 1e-8 * R[i]
+
+
+def test_proxy_search_finds_the_stable_pairs_the_full_search_finds(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    from dataclasses import replace
+
+    full = replace(s, proxy_cell=0.0)
+    c0, p0, R0 = find_pairs(g, full)
+    band = np.flatnonzero((R0 > 0.1 * g.diagonal) & (R0 < 0.3 * g.diagonal))
+    stable = band[pair_stability(g, c0[band], p0[band], R0[band], full) >= 0.875]
+    assert stable.size >= 5
+    d = np.linalg.norm(c0[stable][:, None] - c[None], axis=2) + np.abs(R0[stable][:, None] - R[None])
+    assert (d.min(axis=1) < 1e-6 * g.diagonal).mean() >= 0.8
+
+
+def _brute_most_separated(conflict):
+    n = conflict.shape[0]
+    best = ()
+    for mask in range(1 << n):
+        idx = [i for i in range(n) if mask >> i & 1]
+        if len(idx) > len(best) and not conflict[np.ix_(idx, idx)].any():
+            best = tuple(idx)
+    return len(best)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_most_separated_is_a_maximum_independent_set(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 13))
+    A = rng.random((n, n)) < rng.uniform(0.1, 0.7)
+    conflict = np.triu(A, 1)
+    conflict = conflict | conflict.T
+    sel = _most_separated(conflict)
+    assert not conflict[np.ix_(sel, sel)].any()
+    assert sel.size == _brute_most_separated(conflict)
+    assert np.all(np.diff(sel) > 0)
+
+
+def test_most_separated_prefers_the_first_among_equals_and_beats_greedy():
+    # a path 0-1-2-3: greedy from 0 takes {0, 2}; {1, 3} is as large, {0, 2} comes first
+    path = np.zeros((4, 4), bool)
+    for a in range(3):
+        path[a, a + 1] = path[a + 1, a] = True
+    assert _most_separated(path).tolist() == [0, 2]
+    # a star with its centre first: greedy takes the centre alone, the best is the 4 leaves
+    star = np.zeros((5, 5), bool)
+    star[0, 1:] = star[1:, 0] = True
+    assert _most_separated(star).tolist() == [1, 2, 3, 4]
+    # out of budget: the greedy answer, still conflict-free
+    assert _most_separated(star, budget=0).tolist() == [0]
+
+
+def test_analysis_surface_solves_the_smoothing_step_and_ignores_placement():
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from meshmark.carriers import analysis_surface
+    from meshmark.spectral import cotan_stiffness
+
+    V, F = bumpy(sub=3)
+    S = analysis_surface(V, F, 0.7)
+    A = (sp.identity(len(V), format="csc") - 0.7 * cotan_stiffness(V, F)).tocsc()
+    assert np.abs(A @ S - V).max() < 1e-10
+    assert np.abs(S - np.column_stack([spsolve(A, V[:, k]) for k in range(3)])).max() < 1e-10
+    rot = Rotation.from_euler("xyz", [0.4, 1.0, -0.3]).as_matrix()
+    moved = analysis_surface(3.0 * V @ rot.T + 50.0, F, 0.7)
+    assert np.abs(moved - (3.0 * S @ rot.T + 50.0)).max() < 1e-9
+    assert analysis_surface(V, F, 0.0) is not None and np.array_equal(analysis_surface(V, F, 0), V)

@@ -135,18 +135,35 @@ def analysis_surface(V, F, smoothing: float = 1.0) -> np.ndarray:
     positions, the ripples changed the lumped areas and the mean normals enough to move a carrier's
     origin by 0.1–0.9 of a bin width per embedding step, and most carriers never converged.
     ``λ = 0`` returns V.
+
+    Solved by a sparse Cholesky factor (CHOLMOD via cholespy; ``I − λQ`` is symmetric positive
+    definite, Q being negative semi-definite). Measured in one run on this machine, loaded:
+    bunny_12942v 0.14 s (SuperLU 0.09 s), dragon 0.51 s (0.49 s), igea 2.4 s (4.2 s). Conjugate
+    gradients were 5× slower on the bunny, whose slivers make the matrix ill-conditioned, and
+    preconditioned by the factor of the unmarked mesh still took ~24 iterations per coordinate
+    after an embedding step (the steps change sliver cotangents a lot): refactoring is cheaper.
     """
     V = np.asarray(V, dtype=np.float64)
     if smoothing <= 0:
         return V
     import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
 
     from meshmark.spectral import cotan_stiffness
 
     A = (sp.identity(V.shape[0], format="csc") - smoothing * cotan_stiffness(V, F)).tocsc()
-    lu = splu(A)
-    return np.column_stack([lu.solve(np.ascontiguousarray(V[:, k])) for k in range(3)])
+    A.sort_indices()
+    try:
+        from cholespy import CholeskySolverD, MatrixType
+    except ImportError:  # pragma: no cover - cholespy is a dependency; SuperLU if it is broken
+        from scipy.sparse.linalg import splu
+
+        lu = splu(A)
+        return np.column_stack([lu.solve(np.ascontiguousarray(V[:, k])) for k in range(3)])
+    factor = CholeskySolverD(A.shape[0], A.indptr.astype(np.int32), A.indices.astype(np.int32),
+                             A.data.astype(np.float64), MatrixType.CSC)
+    out = np.zeros_like(V)
+    factor.solve(np.ascontiguousarray(V), out)
+    return out
 
 
 # --- spatial hash and ball sums (numba) ----------------------------------------------------------
@@ -567,6 +584,12 @@ class LocalSearch:
     shell: tuple[float, float] = (0.75, 1.33)
     plain_iters: int = 20
     newton_iters: int = 15
+    # the search runs on a proxy lumped at this × each grid radius (find_pairs); 0 = on the mesh
+    proxy_cell: float = 0.25
+    # plain shifts before Newton when a proxy pair is finished on the mesh
+    polish_plain: int = 2
+    # plain shifts on every start before the distinct tracks are iterated to convergence
+    warm_iters: int = 12
 
 
 def _voxel_starts(geom: Geometry, h: float) -> np.ndarray:
@@ -589,59 +612,106 @@ def _dedupe_points(C: np.ndarray, tol: float) -> np.ndarray:
 START_DEDUPE = 0.2
 
 
+def proxy_geometry(geom: Geometry, h: float) -> Geometry:
+    """The surface lumped into cubes of side ``h``: one point per occupied cube at the area-weighted
+    centroid of its vertices, carrying their summed area.
+
+    Every quantity the search solves for is an area-weighted sum over a tapered ball; over the
+    cubes wholly inside the ball's core the proxy's sums are exact (Σ a·v = A·centroid), so a ball
+    of radius R ≫ h differs only by what its rim cuts through cubes. A proxy at ``h = R/4`` has
+    ~50 points per ball whatever the mesh's resolution — the search's cost no longer grows with
+    the vertex count. Faces are dropped (the search needs points and areas only).
+    """
+    idx = np.flatnonzero(geom.area > 0)
+    P = geom.V[idx]
+    a = geom.area[idx]
+    key = np.floor((P - P.min(0)) / h).astype(np.int64)
+    dims = key.max(0) + 1
+    flat = (key[:, 0] * dims[1] + key[:, 1]) * dims[2] + key[:, 2]
+    _, inv = np.unique(flat, return_inverse=True)
+    A = np.bincount(inv, weights=a)
+    C = np.column_stack([np.bincount(inv, weights=a * P[:, k]) for k in range(3)]) / A[:, None]
+    return Geometry(V=C, F=np.empty((0, 3), np.int64), area=A, normal=np.zeros_like(C),
+                    diagonal=geom.diagonal, grid=_build_grid(C, A, 2.0 * h))
+
+
 def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
     """Every local-carrier geometry the extractor can read on this mesh: converged joint fixed points
     ``(c, c', R)`` of :func:`pair_fixed_point`, distinct.
 
-    Mean-shift fixed points are enumerated on a geometric grid of radii from voxel starts; every two
-    of them at a distance ≈ radius/γ start a pair iteration. Returns ``(c (m,3), c' (m,3), R (m,))``.
+    Coarse to fine. For each radius ``r`` of a geometric grid: mean-shift fixed points from voxel
+    starts, and every two of them at a distance ≈ r/γ start a pair iteration — all on a proxy of
+    the surface lumped at ``proxy_cell``·r (:func:`proxy_geometry`). Every distinct converged proxy
+    pair is then finished by Newton steps on the mesh itself, so what is returned is an exact fixed
+    point of the mesh (what the embedder holds and the extractor reads), only its *starts* come from
+    the proxy. Measured (``benchmarks/bench_scale.py``; docs/crop-carriers.md): on bunny_12942v
+    and dragon the proxy search finds 11 of 12 and 6 of 6 of the stable pairs of the embedder's
+    band that the search on the mesh finds, in a third and a seventh of the time, and its cost per
+    level no longer grows with the vertex count. ``proxy_cell = 0`` searches on the mesh itself.
+    Returns ``(c (m,3), c' (m,3), R (m,))``.
     """
     D = geom.diagonal
     s = search
     n_r = int(np.floor(np.log(s.radius_max / s.radius_min) / np.log(s.radius_step))) + 1
-    radii = D * s.radius_min * s.radius_step ** np.arange(n_r)
     kb = int(round(np.log(s.beta) / np.log(s.radius_step))) if s.beta != 1.0 else 0
-    cache: dict[int, np.ndarray] = {}
+    iters = dict(gamma=s.gamma, beta=s.beta, taper_start=s.taper_start)
+    modes: dict[int, np.ndarray] = {}
 
-    def fixed(k):
-        if k not in cache:
+    def surface(k):
+        r = D * s.radius_min * s.radius_step ** k
+        return proxy_geometry(geom, s.proxy_cell * r) if s.proxy_cell > 0 else geom
+
+    def fixed(k, g):
+        if k not in modes:
             r = D * s.radius_min * s.radius_step ** k
-            C = mean_shift(geom, _voxel_starts(geom, s.start_spacing * r), r,
+            C = mean_shift(g, _voxel_starts(g, s.start_spacing * r), r,
                            taper_start=s.taper_start, tol=1e-4, iters=100)
-            cache[k] = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
-        return cache[k]
+            modes[k] = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
+        return modes[k]
 
-    I, J = [], []
-    for k, r in enumerate(radii):
-        A, B = fixed(k), fixed(k + kb)
+    found_c, found_p, found_R = [], [], []
+    for k in range(n_r):
+        r = D * s.radius_min * s.radius_step ** k
+        g = surface(k)
+        A = fixed(k, g)
+        B = A if kb == 0 else fixed(k + kb, surface(k + kb) if s.proxy_cell > 0 else g)
         if len(A) == 0 or len(B) == 0:
             continue
         d = np.linalg.norm(A[:, None] - B[None], axis=2)
         ii, jj = np.nonzero((d > s.shell[0] * r / s.gamma) & (d < s.shell[1] * r / s.gamma))
+        if ii.size == 0:
+            continue
         # one start per cell of START_DEDUPE·r in both points: a stable carrier's basin is wider
         # (pair_stability restarts it from 0.3 R away), so nearby starts only repeat its track
         key = np.round(np.column_stack([A[ii], B[jj]]) / (START_DEDUPE * r)).astype(np.int64)
         _, first = np.unique(key, axis=0, return_index=True)
         first = np.sort(first)
-        I.append(A[ii][first])
-        J.append(B[jj][first])
-    if not I or sum(len(x) for x in I) == 0:
+        c, p = A[ii][first], B[jj][first]
+        if s.warm_iters:
+            # a few plain shifts bring many starts onto common tracks; go on with the distinct ones
+            c, p, _, _ = pair_fixed_point(g, c, p, plain=s.warm_iters, iters=s.warm_iters,
+                                          tol=1e-12, **iters)
+            alive = np.all(np.isfinite(c), axis=1) & np.all(np.isfinite(p), axis=1)
+            key = np.round(np.column_stack([c, p])[alive] / (1e-3 * D)).astype(np.int64)
+            _, first = np.unique(key, axis=0, return_index=True)
+            c, p = c[alive][np.sort(first)], p[alive][np.sort(first)]
+        c, p, R, ok = pair_fixed_point(g, c, p, plain=s.plain_iters,
+                                       iters=s.plain_iters + s.newton_iters, **iters)
+        found_c.append(c[ok])
+        found_p.append(p[ok])
+        found_R.append(R[ok])
+    if not found_c or sum(len(x) for x in found_c) == 0:
         return np.empty((0, 3)), np.empty((0, 3)), np.empty(0)
-    c, p = np.concatenate(I), np.concatenate(J)
-    # a dozen plain shifts bring some starts onto common tracks; finish the distinct ones only
-    c, p, R, _ = pair_fixed_point(geom, c, p, gamma=s.gamma, beta=s.beta, taper_start=s.taper_start,
-                                  iters=12, plain=12, tol=1e-12)
-    alive = np.all(np.isfinite(c), axis=1) & np.isfinite(R) & (R > 0)
-    key = np.round(np.column_stack([c, p])[alive] / (1e-3 * D)).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
-    c, p = c[alive][np.sort(first)], p[alive][np.sort(first)]
-    # then the same budget as pair_stability gives its restarts: what the embedder calls stable
-    # is what this search converges to. Measured on bunny_12942v: with 60 Newton steps instead of
-    # 15 the search returns 1091 pairs instead of ~400 and takes twice as long; the extra ones are
-    # slow, mostly unstable fixed points (only a third of them are found again from other starts).
-    c, p, R, ok = pair_fixed_point(geom, c, p, gamma=s.gamma, beta=s.beta, taper_start=s.taper_start,
-                                   plain=s.plain_iters, iters=s.plain_iters + s.newton_iters)
-    c, p, R = c[ok], p[ok], R[ok]
+    c, p, R = np.concatenate(found_c), np.concatenate(found_p), np.concatenate(found_R)
+    if s.proxy_cell > 0:
+        key = np.round(np.column_stack([c, p]) / (1e-3 * D)).astype(np.int64)
+        _, first = np.unique(key, axis=0, return_index=True)
+        c, p = c[np.sort(first)], p[np.sort(first)]
+        # finish on the mesh: from a proxy fixed point, Newton converges in a few steps to the
+        # mesh's own (plain shifts first would only crawl there)
+        c, p, R, ok = pair_fixed_point(geom, c, p, plain=s.polish_plain,
+                                       iters=s.polish_plain + s.newton_iters, **iters)
+        c, p, R = c[ok], p[ok], R[ok]
     key = np.round(np.column_stack([c, p]) / (1e-7 * D)).astype(np.int64)
     _, first = np.unique(key, axis=0, return_index=True)
     first = np.sort(first)
@@ -716,9 +786,9 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
     """The embedder's choice among the pairs :func:`find_pairs` returns: radius within
     ``radius_band`` × diagonal, effective vertex count at least ``min_capacity``, stable under
     restarts (:func:`pair_stability`) and, if asked, found again by searches on shifted grids
-    (:func:`search_stability` ≥ ``min_search_stability``), then greedily ``order`` ("largest" or
-    "smallest") radius first, centres at least ``separation`` × the smaller radius apart. Returns
-    indices into ``c``."""
+    (:func:`search_stability` ≥ ``min_search_stability``); of these, the most that keep their
+    centres at least ``separation`` × the smaller radius apart, ``order`` ("largest" or
+    "smallest" radius first) deciding among equally many. Returns indices into ``c``."""
     D = geom.diagonal
     ok = np.flatnonzero((R > radius_band[0] * D) & (R < radius_band[1] * D))
     if min_capacity > 0:
@@ -731,9 +801,39 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
     ok = ok[st >= min_stability]
     if min_search_stability > 0 and ok.size:
         ok = ok[search_stability(geom, c[ok], R[ok], search) >= min_search_stability]
-    chosen: list[int] = []
     key = -R[ok] if order == "largest" else R[ok]
-    for i in ok[np.argsort(key, kind="stable")]:
-        if all(np.linalg.norm(c[i] - c[j]) > separation * min(R[i], R[j]) for j in chosen):
-            chosen.append(int(i))
-    return np.asarray(chosen, dtype=np.int64)
+    cand = ok[np.argsort(key, kind="stable")]
+    dist = np.linalg.norm(c[cand][:, None] - c[cand][None], axis=2)
+    conflict = dist <= separation * np.minimum(R[cand][:, None], R[cand][None])
+    np.fill_diagonal(conflict, False)
+    return cand[_most_separated(conflict)]
+
+
+def _most_separated(conflict: np.ndarray, budget: int = 20000) -> np.ndarray:
+    """The largest set of candidates no two of which conflict (a maximum independent set), the
+    first in candidate order among equals; greedy in that order if the exact search would take
+    more than ``budget`` branches. More carriers is what a crop needs most: one that leaves any
+    of them whole is detected; greedy took 4–6 of the same 9 candidates on bimba depending on
+    which came first."""
+    n = conflict.shape[0]
+    greedy: list[int] = []
+    for i in range(n):
+        if not any(conflict[i, j] for j in greedy):
+            greedy.append(i)
+    best = list(greedy)
+    nodes = 0
+
+    def grow(chosen: list[int], rest: list[int]) -> None:
+        nonlocal best, nodes
+        nodes += 1
+        if nodes > budget or len(chosen) + len(rest) <= len(best):
+            return
+        if not rest:
+            best = list(chosen)
+            return
+        i, tail = rest[0], rest[1:]
+        grow(chosen + [i], [j for j in tail if not conflict[i, j]])  # with i first: order kept
+        grow(chosen, tail)
+
+    grow([], list(range(n)))
+    return np.asarray(sorted(best), dtype=np.int64)

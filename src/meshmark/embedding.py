@@ -84,8 +84,10 @@ def measure(geom: Geometry, spec: CarrierSpec, *, gamma: float, beta: float, tap
             range_quantiles) -> tuple[Carrier | None, CarrierSpec]:
     """The carrier ``spec`` describes, measured on ``geom`` (the pair fixed point re-solved from the
     spec's, as the extractor would find it). Returns ``(None, spec)`` when the pair is lost."""
+    # Newton from the previous fixed point, nearby (as the extractor finishes a proxy pair, with
+    # two plain shifts first): plain shifts alone crawl there, 20 of them cost 4× the solve
     c, p, R, ok = pair_fixed_point(geom, spec.centre, spec.partner, gamma=gamma, beta=beta,
-                                   taper_start=taper_start)
+                                   taper_start=taper_start, plain=2, iters=40)
     if not ok[0]:
         return None, spec
     car = local_carrier(geom, c[0], p[0], float(R[0]), taper_start=taper_start,
@@ -151,7 +153,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 damping: float = 0.7, geom0: Geometry | None = None,
                 global_carrier: Callable[[np.ndarray], Carrier] | None = None,
                 global_strength: float | None = None,
-                trace: list | None = None) -> LocalEmbedding:
+                trace: list | None = None,
+                progress: Callable[[str], None] | None = None) -> LocalEmbedding:
     """Write ``bin_bits`` into every local carrier of ``specs`` jointly (module doc).
 
     Steps: measure every carrier on the current positions (pair fixed point re-solved), stop when
@@ -168,7 +171,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     most ``GLOBAL_STEPS``, until every bin reads with margin ``GLOBAL_MARGIN``), then held at
     ``GLOBAL_HOLD`` of its target in the local carriers' per-vertex solves, on the vertices outside
     them (module doc). The loop stops when every local bin reads with margin 0.95 and every global
-    one with ``GLOBAL_MARGIN``. The global carrier is never dropped.
+    one with ``GLOBAL_MARGIN``. The global carrier is never dropped. ``progress(stage)`` is told
+    each step.
     """
     V0 = np.asarray(V0, dtype=np.float64)
     if geom0 is None:
@@ -187,19 +191,11 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
         cur = list(active)
         global_done = global_carrier is None
         budget = max_steps
+        cars, worst, geom = [None] * len(cur), [-np.inf] * len(cur), geom0
         for step in range(max_steps + GLOBAL_STEPS + 1):
-            geom = geom0 if step == 0 else geometry(analysis_surface(V, F, smoothing), F)
-            cars, worst = [], []
-            for i, s in enumerate(cur):
-                car, cur[i] = measure(geom, s, **kw)
-                cars.append(car)
-                if car is None or car.vertices.size == 0:
-                    worst.append(-np.inf)
-                    continue
-                r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
-                                 strength=strength)
-                sm = _signed_margins(r, bin_bits)
-                worst.append(float(sm.min()) if sm.size else -np.inf)
+            if progress:
+                what = "the global carrier" if not global_done else f"{len(cur)} local carriers"
+                progress(f"embedding {what}: step {total_steps + 1}")
             gcar, gworst = None, np.inf
             if global_carrier is not None:
                 gcar = global_carrier(V)
@@ -207,16 +203,33 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                                      strength=global_strength)
                 sm = _signed_margins(gread, bin_bits)
                 gworst = float(sm.min()) if sm.size else -np.inf
-            if trace is not None:  # per step: the global carrier's worst margin, the locals'
-                trace.append((gworst, tuple(worst)))
-            if min(worst, default=np.inf) >= 0.95 and gworst >= GLOBAL_MARGIN or step == budget:
-                break
             # Coarse before fine: the global carrier's push moves vertices by about one local bin
             # width, so while it is still large the local bins are not pushed (their linearised
             # rows would be meaningless); once it reads with margin, its corrections are small.
             if not global_done and (gworst >= GLOBAL_MARGIN or step >= GLOBAL_STEPS):
                 global_done = True
                 budget = step + max_steps  # the local carriers get their full budget from here
+            if global_done:
+                # the local carriers are measured only from here: while the global one is marked
+                # alone they are not pushed (measuring them cost an analysis surface per step);
+                # their fixed points are then re-solved from the chosen ones, nearby
+                geom = geom0 if step == 0 else geometry(analysis_surface(V, F, smoothing), F)
+                cars, worst = [], []
+                for i, s in enumerate(cur):
+                    car, cur[i] = measure(geom, s, **kw)
+                    cars.append(car)
+                    if car is None or car.vertices.size == 0:
+                        worst.append(-np.inf)
+                        continue
+                    r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
+                                     strength=strength)
+                    sm = _signed_margins(r, bin_bits)
+                    worst.append(float(sm.min()) if sm.size else -np.inf)
+            if trace is not None:  # per step: the global carrier's worst margin, the locals'
+                trace.append((gworst, tuple(worst)))
+            if global_done and min(worst, default=np.inf) >= 0.95 and gworst >= GLOBAL_MARGIN \
+                    or step == budget:
+                break
             if not global_done:
                 # the global carrier alone: Cho's fixed point — the original marked again with the
                 # centre and range measured on the last marked mesh (as the global method does);

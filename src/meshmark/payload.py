@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import math
 import re
 from functools import lru_cache
 
 import numpy as np
-from scipy.stats import binom
 
 from meshmark.errors import MeshmarkError
 
@@ -144,6 +144,13 @@ def correlation(w, w_read) -> float:
     return float(np.clip(float(da @ db) / np.sqrt(saa * sbb), -1.0, 1.0))
 
 
+def _fair_binomial(n: int) -> np.ndarray:
+    """P(k heads in n fair tosses), k = 0..n: exact integers divided once (correctly rounded even
+    where the float binomial coefficient would overflow). scipy.stats is not imported for this:
+    importing it took longer than a whole detection's reading (issue 9)."""
+    return np.array([math.comb(n, k) / (1 << n) for k in range(n + 1)])
+
+
 @lru_cache(maxsize=256)
 def _null_tail(n1: int, n0: int) -> tuple[np.ndarray, np.ndarray]:
     """Sorted attainable correlations and P(corr >= value) for random fair bits, payload with n1 ones
@@ -155,7 +162,7 @@ def _null_tail(n1: int, n0: int) -> tuple[np.ndarray, np.ndarray]:
         corr = (n * a - n1 * m) / np.sqrt(float(n1) * n0 * m * (n - m))
     # The guard of `correlation`: a constant read vector (m = 0 or n) or a constant payload scores 0.
     corr = np.where((m == 0) | (m == n) | (n1 == 0) | (n0 == 0), 0.0, corr)
-    prob = binom.pmf(a, n1, 0.5) * binom.pmf(b, n0, 0.5)
+    prob = _fair_binomial(n1)[:, None] * _fair_binomial(n0)[None, :]
     corr, prob = np.round(corr.ravel(), 12), prob.ravel()
     order = np.argsort(corr)
     corr, prob = corr[order], prob[order]

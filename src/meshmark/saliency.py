@@ -86,7 +86,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
 from meshmark.errors import MeshmarkError
 from meshmark.spectral import _check_mesh, eigenpairs
@@ -264,6 +263,7 @@ def _snap(V, field, idx, radius, level):
     of a flat peak jumps between neighbours under edge-scale perturbations (the watermark's own
     embedding); the cap centroid is an average over many vertices and moves far less than an edge.
     """
+    from scipy.spatial import cKDTree  # imported here: 0.25 s, and not every command needs it
     tree = cKDTree(V)
     out = []
     for m in idx:
@@ -322,6 +322,7 @@ class SalientPoints:
 
 def _select(V, F, field, area, n_points, min_persistence, min_separation, boundary_margin):
     idx, pers = maxima_persistence(F, field)
+    from scipy.spatial import cKDTree  # imported here: 0.25 s, and not every command needs it
     rng = float(field.max() - field.min())
     rel = pers / rng if rng > 0 else np.ones_like(pers)
     keep = rel >= min_persistence
@@ -410,6 +411,7 @@ def salient_points(V, F, *, n_points: int = DEFAULT_N_POINTS, t: float | None = 
     -------
     SalientPoints
     """
+    from scipy.spatial import cKDTree  # imported here: 0.25 s, and not every command needs it
     V, F = _check_mesh(V, F)
     t = DEFAULT_T if t is None else float(t)
     if not (np.isfinite(t) and t > 0):

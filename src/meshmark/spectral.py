@@ -31,10 +31,14 @@ its entry of largest magnitude (first such index) is positive.  Same input, same
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from threadpoolctl import threadpool_limits
+
+if TYPE_CHECKING:
+    from scipy.sparse.linalg import LinearOperator
 
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import check_arrays
@@ -120,6 +124,7 @@ def lumped_mass(V, F) -> sp.dia_matrix:
 
 def _cholespy_opinv(A: sp.csc_matrix) -> LinearOperator:
     from cholespy import CholeskySolverD, MatrixType
+    from scipy.sparse.linalg import LinearOperator
 
     A = A.tocsc()
     A.sort_indices()
@@ -142,6 +147,8 @@ def _cholespy_opinv(A: sp.csc_matrix) -> LinearOperator:
 
 
 def _superlu_opinv(A: sp.csc_matrix) -> LinearOperator:
+    from scipy.sparse.linalg import LinearOperator, splu
+
     lu = splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
     n = A.shape[0]
     return LinearOperator((n, n), matvec=lambda b: lu.solve(np.asarray(b).reshape(n)),
@@ -218,6 +225,8 @@ def eigenpairs(V, F, k: int, *, solver: str = "cholespy", threads: int | None = 
     D = sp.diags(d, format="csc")
     sigma = -0.05 / area
     A = (L - sigma * D).tocsc()
+    from scipy.sparse.linalg import eigsh  # imported here: not every command solves eigenpairs
+
     rng = np.random.default_rng(seed)
     v0 = rng.random(ns) + 0.5
     with threadpool_limits(limits=threads):

@@ -495,7 +495,8 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
                       gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
                       range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                       geom0=geom, global_carrier=measure_global,
-                      global_strength=params.strength, **(_JOINT_STEPS if with_global else {}))
+                      global_strength=params.strength, progress=progress,
+                      **(_JOINT_STEPS if with_global else {}))
     marked = res.V
     if progress:
         progress("verifying with the blind extractor")
