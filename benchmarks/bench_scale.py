@@ -1,7 +1,7 @@
 """Whole-process time and peak memory of ``meshmark embed`` and ``detect``, from 13k to 2M vertices.
 
     python benchmarks/bench_scale.py [--sizes bunny,dragon,igea,igea4x] [--repeat 3]
-                                     [--eigsh-max 200000] [--method joint]
+                                     [--eigsh-max 200000] [--method joint] [--timeout 1800]
 
 For each mesh — bunny_12942v (13k), dragon (50k), igea (134k) from ../shared/meshes and
 ``igea4x``, igea twice midpoint-subdivided here (2.1M vertices) — runs as separate processes, as a
@@ -13,7 +13,8 @@ one spectral analysis, the unit the issue compares against (not run above ``--ei
 vertices). Printed: the median wall time over ``--repeat`` runs (after one warm-up run, so that
 numba's kernel cache is loaded, not compiled), the peak RSS of the process (``wait4``), the ratio
 to the eigsh process, whether embed reported every carrier read back with 0 wrong bins, and whether
-detect found the mark, unattacked and after noise.
+detect found the mark, unattacked and after noise. A process still running after ``--timeout``
+seconds is killed and reported so.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -43,12 +45,19 @@ eigsh((-Q).tocsc(), k=100, M=D, sigma=-0.05 / d.sum(), which="LM")
 """
 
 
+TIMEOUT = [1800.0]
+
+
 def timed(cmd: list[str]) -> tuple[float, float, int, str]:
-    """Wall seconds, peak RSS (MB), exit code and stdout of one process."""
+    """Wall seconds, peak RSS (MB), exit code (-9: killed at the timeout) and stdout of one
+    process."""
     t = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    timer = threading.Timer(TIMEOUT[0], proc.kill)
+    timer.start()
     out = proc.stdout.read()
     _, status, usage = os.wait4(proc.pid, 0)
+    timer.cancel()
     proc.returncode = os.waitstatus_to_exitcode(status)
     return time.perf_counter() - t, usage.ru_maxrss / 1024.0, proc.returncode, out
 
@@ -87,7 +96,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--eigsh-max", type=int, default=200_000)
     ap.add_argument("--method", default="joint")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per process")
     args = ap.parse_args()
+    TIMEOUT[0] = args.timeout
     exe = [sys.executable, "-m", "meshmark.cli"]
     payload = "".join(f"{b:x}" for b in np.random.default_rng(1).integers(0, 16, 16))
     key = "bench-scale"
@@ -111,10 +122,12 @@ def main() -> None:
             detect = exe + ["detect", str(out), "--payload", payload, "--key", key, "--method",
                             args.method, "--quiet", "--json"]
             rep = 1 if n > 1_000_000 else args.repeat
-            timed(embed)  # warm-up: numba's cache
+            if n <= 1_000_000:
+                timed(embed)  # warm-up: numba's cache (the large mesh runs once, after the others)
             t_e, m_e, rc_e, _ = median_run(embed, rep)
             if rc_e != 0:
-                print(f"{name:14} {n:>9} embed exited {rc_e}")
+                what = f"killed after {t_e:.0f} s" if rc_e == -9 else f"exited {rc_e}"
+                print(f"{name:14} {n:>9} embed {what} (peak RSS {m_e:.0f} MB)", flush=True)
                 continue
             report = json.loads((work / "report.json").read_text())
             regions = report.get("regions", [])

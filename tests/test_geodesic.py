@@ -46,7 +46,7 @@ def test_sphere_default_update_accuracy(sphere5):
 
 
 def test_sphere_kimmel_sethian_matches_geometry_central(sphere5):
-    pp3d = pytest.importorskip("potpourri3d")
+    import potpourri3d as pp3d  # a dev dependency: missing is a failure, not a silent skip
     V, F = sphere5
     ks_mean, ks_max = _sphere_errors(V, F, "kimmel-sethian")
     d = pp3d.MeshFastMarchingDistanceSolver(V, F).compute_distance([[(0, [])]])
@@ -112,7 +112,7 @@ def test_flat_obtuse_grid_euclidean_and_converges(update):
 
 
 def test_bunny_against_exact_geodesics():
-    pygeodesic = pytest.importorskip("pygeodesic.geodesic")
+    import pygeodesic.geodesic as pygeodesic  # a dev dependency: missing fails, not skips
     path = MESHES / "bunny_12942v.ply"
     if not path.exists():
         pytest.skip("shared test mesh missing")

@@ -98,3 +98,6 @@ def test_round_trip_on_skewed_distributions(seed, n_bits, strength, skew):
     ok = ~reading.erased
     np.testing.assert_array_equal(reading.bits[ok], bits[ok])
     assert np.all(np.isfinite(marked))
+    # and most bins are read at all: a round trip that erased them would pass the line above
+    # (measured over 200 seeds × 1–64 bits × skew 0.2–5: at least 62 % of the bins read)
+    assert ok.mean() >= 0.5

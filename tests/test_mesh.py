@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -321,6 +322,50 @@ def test_save_is_atomic_and_never_clobbers_on_error(tmp_path):
     assert out.read_bytes() == (tmp_path / "b.ply").read_bytes()
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == ["b.ply", "out.ply"]  # no temp files left behind
+
+
+@pytest.mark.parametrize("fail", ["fsync", "replace", "interrupt"])
+def test_save_failing_mid_write_leaves_the_old_file_and_no_temp(tmp_path, monkeypatch, fail):
+    # the failures the first test cannot reach: they happen inside atomic_write, after the temp
+    # file exists (a full disk at fsync, a failing rename, SIGINT while writing)
+    import meshmark.mesh as mm
+
+    m = load_mesh(_write(tmp_path, "b.ply", _ply_binary_bytes("<")))
+    out = tmp_path / "out.ply"
+    out.write_bytes(b"precious")
+
+    def boom(*args, **kwargs):
+        if fail == "interrupt":
+            raise KeyboardInterrupt
+        raise OSError(28, "No space left on device")
+
+    if fail == "fsync":
+        monkeypatch.setattr(mm.os, "fsync", boom)
+    elif fail == "replace":
+        monkeypatch.setattr(mm.os, "replace", boom)
+    else:
+        real_fdopen = os.fdopen
+
+        class Interrupted:
+            def __init__(self, fh):
+                self.fh = fh
+
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                self.fh.close()
+
+            def write(self, data):
+                self.fh.write(data[: len(data) // 2])  # half of it, then Ctrl-C
+                boom()
+
+        monkeypatch.setattr(mm.os, "fdopen", lambda fd, mode: Interrupted(real_fdopen(fd, mode)))
+    with pytest.raises((OSError, MeshmarkError, KeyboardInterrupt)):
+        save_mesh(m, out)
+    monkeypatch.undo()
+    assert out.read_bytes() == b"precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.ply", "out.ply"]
 
 
 # --- bad input -----------------------------------------------------------------------------------

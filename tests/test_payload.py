@@ -91,3 +91,30 @@ def test_threshold_controls_the_familywise_rate():
         assert 0.5 < tau < 0.8
     assert threshold(32, 32, 8) >= threshold(32, 32, 1)
     assert threshold(2, 2, 1) == float("inf")  # four bits can never be that rare
+
+
+def _pearson_or_zero(a, b):
+    """An independent eq. 15: numpy's Pearson coefficient, 0 for a constant vector."""
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
+        return 0.0
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+@pytest.mark.parametrize("n1, n0", [(6, 8), (3, 11), (7, 7)])
+def test_null_tail_and_threshold_agree_with_exhaustive_enumeration(n1, n0):
+    # every one of the 2^n fair read vectors, against a payload with n1 ones: the exact null,
+    # computed without the module, at every attainable correlation up to 1 (above τ too)
+    n = n1 + n0
+    w = np.array([1] * n1 + [0] * n0)
+    reads = (np.arange(1 << n)[:, None] >> np.arange(n)[None, :]) & 1
+    corr = np.array([_pearson_or_zero(w, r) for r in reads])
+    # the attainable values, each as its smallest floating-point instance
+    values = np.array([corr[np.abs(corr - v) < 1e-9].min() for v in np.unique(np.round(corr, 9))])
+    for c in values:
+        exact = np.mean(corr >= c - 1e-9)
+        assert null_tail_probability(float(c), n1, n0) == pytest.approx(exact, rel=1e-9)
+    for regions, rate in ((1, 1e-2), (5, 1e-2), (3, 1e-3)):
+        tau = threshold(n1, n0, regions, rate)
+        fw = np.array([1 - (1 - np.mean(corr >= v - 1e-9)) ** regions for v in values])
+        ok = values[fw <= rate]
+        assert tau == pytest.approx(ok.min()) if ok.size else tau == float("inf")

@@ -167,6 +167,10 @@ def test_crop_of_bumpy_sphere_keeps_the_surviving_tips(bumpy):
         if boundary == "mixed":
             assert found == alive.sum()  # all five surviving tips, nothing on the cut
             assert np.all(s2.positions[:, 2] < 0.25)
+        else:
+            # Neumann spends most of its five points on the cut's rim (measured: 1 tip of 5)
+            assert found < alive.sum()
+            assert (s2.positions[:, 2] > 0.3).sum() >= 2
     # eq. 5 as written (Neumann) puts points on the cut rim, which the mixed kernel avoids
     s_n = salient_points(V2, F2, boundary="neumann", n_points=6, min_persistence=0.0)
     assert np.any(s_n.positions[:, 2] > 0.3)

@@ -108,16 +108,23 @@ def test_wrong_keys_read_like_chance(marked):
 def test_unmarked_meshes_are_not_detected(name):
     mesh = load_mesh(MESHES / f"{name}.ply")
     rng = np.random.default_rng(3)
-    for method in ("salient", "global"):
+    for method in ("salient", "global", "joint"):
         params = Params(method=method)
         ext = extract(mesh, params=params)
+        fpp = []
         for _ in range(200):
             payload = rng.integers(0, 2, 64)
             if payload.min() == payload.max():
                 continue
             det = detect_from(ext, payload, params)
             assert not det.detected
-            assert det.false_positive_probability > params.false_positive_rate
+            fpp.append(det.false_positive_probability)
+        # calibrated, not merely under the line: for payloads the mesh never carried the
+        # whole-mesh false-positive probability is a (conservative) p-value, so values below 5 %
+        # come at most about 5 % of the time (the bound allows 6 standard deviations)
+        fpp = np.asarray(fpp)
+        assert np.mean(fpp < 0.05) <= 0.15, (method, np.sort(fpp)[:10])
+        assert np.ptp(fpp) > 0.1  # it does depend on the payload
 
 
 def _bumpy_sphere(n_bumps=6, subdivisions=5, seed=0):

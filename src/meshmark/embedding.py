@@ -168,7 +168,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
 
     ``global_carrier``: when given, ``global_carrier(V)`` measures Cho's whole-mesh carrier on
     positions V (method ``joint``), marked first at ``global_strength`` by Cho's fixed point (at
-    most ``GLOBAL_STEPS``, until every bin reads with margin ``GLOBAL_MARGIN``), then held at
+    most ``GLOBAL_STEPS``, until every bin reads with margin ``GLOBAL_MARGIN``; if it cycles, as
+    many steps pushing the marked mesh's short bins to the hold, still alone), then held at
     ``GLOBAL_HOLD`` of its target in the local carriers' per-vertex solves, on the vertices outside
     them (module doc). The loop stops when every local bin reads with margin 0.95 and every global
     one with ``GLOBAL_MARGIN``. The global carrier is never dropped. ``progress(stage)`` is told
@@ -206,7 +207,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
             # Coarse before fine: the global carrier's push moves vertices by about one local bin
             # width, so while it is still large the local bins are not pushed (their linearised
             # rows would be meaningless); once it reads with margin, its corrections are small.
-            if not global_done and (gworst >= GLOBAL_MARGIN or step >= GLOBAL_STEPS):
+            if not global_done and (gworst >= GLOBAL_MARGIN or step >= 2 * GLOBAL_STEPS):
                 global_done = True
                 budget = step + max_steps  # the local carriers get their full budget from here
             if global_done:
@@ -230,7 +231,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
             if global_done and min(worst, default=np.inf) >= 0.95 and gworst >= GLOBAL_MARGIN \
                     or step == budget:
                 break
-            if not global_done:
+            if not global_done and step < GLOBAL_STEPS:
                 # the global carrier alone: Cho's fixed point — the original marked again with the
                 # centre and range measured on the last marked mesh (as the global method does);
                 # pushing the marked mesh again instead piled the steps up (spot: RMS +33 %)
@@ -238,6 +239,18 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                             variant=variant)
                 V = V0.copy()
                 V[gcar.vertices] += d[:, None] * u
+                total_steps += 1
+                continue
+            if not global_done:
+                # Cho's fixed point can cycle on a small mesh (2.6k vertices: the margin went
+                # −2.0, −1.1, −1.9, −0.9 … for 8 steps); then the marked mesh's short bins are
+                # pushed to the hold, the global carrier still alone — as the local phase would,
+                # but without local carriers taking its vertices. (On the seven shared meshes the
+                # fixed point reached the margin in 2–4 steps, so this never ran there.)
+                d, u = push(V, gcar, bin_bits, GLOBAL_HOLD * global_strength,
+                            min_count=0.6 * min_count, variant=variant)
+                V = V + damping * solve_step(len(V), [(gcar.vertices, u, d, np.ones(len(d)))],
+                                             eps=eps)
                 total_steps += 1
                 continue
             live = [(car, strength) for car, w in zip(cars, worst, strict=True)
@@ -267,6 +280,14 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
             V = V + damping * x
             total_steps += 1
         ok = [w >= accept for w in worst]
+        if gworst < 0 and any(ok):
+            # the global carrier reads a bit wrong: the local carriers took too many of its
+            # vertices (a 2.6k-vertex sphere with two carriers of a quarter of it each); it is
+            # the one carrier every whole-surface attack relies on, so the largest local carrier
+            # makes way. (On the seven shared meshes its final margin was 0.16–0.6: never here.)
+            sizes = [car.vertices.size if car is not None and k else -1
+                     for car, k in zip(cars, ok, strict=True)]
+            ok[int(np.argmax(sizes))] = False
         result = LocalEmbedding(
             V=V, specs=tuple(s for s, k in zip(cur, ok, strict=True) if k),
             dropped=dropped + len(ok) - sum(ok), steps=total_steps, geom=geom)

@@ -490,48 +490,60 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
     if progress:
         progress(f"embedding {len(specs)} local carriers"
                  + (" and the global one" if with_global else ""))
-    res = embed_local(V0, F, bin_bits, specs, strength=params.carrier_strength,
-                      min_count=params.min_bin_count, variant=params.variant,
-                      gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
-                      range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
-                      geom0=geom, global_carrier=measure_global,
-                      global_strength=params.strength, progress=progress,
-                      **(_JOINT_STEPS if with_global else {}))
-    marked = res.V
-    if progress:
-        progress("verifying with the blind extractor")
-    found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
-                       variant=params.variant, strength=params.carrier_strength,
-                       range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
-                       min_capacity=params.min_capacity, geom=res.geom)
-    ext = local_extraction(found, key, params)
-    glob = _extract_global(marked, F, key, params) if with_global else None
-    if glob is not None:
-        ext = merge_extractions(params.method, glob, ext)
-    det = detect_from(ext, bits, params)
-    reports = []
-    if glob is not None:
-        g = glob.regions[0]  # payload order, key undone
-        if not (~g.erased & (g.bits != bits)).any() and det.regions[0].detected:
+
+    def attempt(specs):
+        res = embed_local(V0, F, bin_bits, specs, strength=params.carrier_strength,
+                          min_count=params.min_bin_count, variant=params.variant,
+                          gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
+                          range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
+                          geom0=geom, global_carrier=measure_global,
+                          global_strength=params.strength, progress=progress,
+                          **(_JOINT_STEPS if with_global else {}))
+        marked = res.V
+        if progress:
+            progress("verifying with the blind extractor")
+        found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
+                           variant=params.variant, strength=params.carrier_strength,
+                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
+                           min_capacity=params.min_capacity, geom=res.geom)
+        ext = local_extraction(found, key, params)
+        glob = _extract_global(marked, F, key, params) if with_global else None
+        if glob is not None:
+            ext = merge_extractions(params.method, glob, ext)
+        det = detect_from(ext, bits, params)
+        reports = []
+        if glob is not None:
+            g = glob.regions[0]  # payload order, key undone
+            if not (~g.erased & (g.bits != bits)).any() and det.regions[0].detected:
+                reports.append(RegionReport(
+                    id=0, seed_vertex=-1, n_vertices=g.n_vertices, marked=True,
+                    bits_read_back=int((~g.erased).sum()), erasures=g.erasures, errors=0,
+                    kind="global"))
+        offset = 0 if glob is None else len(glob.regions)
+        tol = 1e-6 * geom.diagonal
+        for spec in res.specs:
+            j = next((j for j, f in enumerate(found) if same_carrier(f.spec, spec, tol)), None)
+            if j is None:
+                continue  # the blind search does not find it: not reported
+            r = found[j].reading
+            errors = int((~r.erased & (r.bits != bin_bits)).sum())
+            if errors or not det.regions[offset + j].detected:
+                continue
             reports.append(RegionReport(
-                id=0, seed_vertex=-1, n_vertices=g.n_vertices, marked=True,
-                bits_read_back=int((~g.erased).sum()), erasures=g.erasures, errors=0,
-                kind="global"))
-    offset = 0 if glob is None else len(glob.regions)
-    tol = 1e-6 * geom.diagonal
-    for spec in res.specs:
-        j = next((j for j, f in enumerate(found) if same_carrier(f.spec, spec, tol)), None)
-        if j is None:
-            continue  # the blind search does not find it: not reported
-        r = found[j].reading
-        errors = int((~r.erased & (r.bits != bin_bits)).sum())
-        if errors or not det.regions[offset + j].detected:
-            continue
-        reports.append(RegionReport(
-            id=len(reports), seed_vertex=-1, n_vertices=found[j].n_vertices, marked=True,
-            bits_read_back=int((~r.erased & (r.bits == bin_bits)).sum()), erasures=r.n_erasures,
-            errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
-            radius=float(found[j].spec.radius)))
+                id=len(reports), seed_vertex=-1, n_vertices=found[j].n_vertices, marked=True,
+                bits_read_back=int((~r.erased & (r.bits == bin_bits)).sum()), erasures=r.n_erasures,
+                errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
+                radius=float(found[j].spec.radius)))
+        return res, marked, reports
+
+    res, marked, reports = attempt(specs)
+    if with_global and specs and not any(r.kind == "global" for r in reports):
+        # The local carriers took the global carrier's bins (on a small mesh they cover much of
+        # it: a 2.6k-vertex sphere). The global carrier is what every whole-surface attack relies
+        # on, so it is marked alone instead, when that works; never on the shared meshes.
+        alone = attempt([])
+        if any(r.kind == "global" for r in alone[2]):
+            res, marked, reports = alone
     if not reports:
         what = "any carrier" if with_global else "any local carrier"
         hint = "" if joint else "; try --method joint or global"
