@@ -4,10 +4,10 @@
                                         [--separation 1.2] [--tol 1e-4]
 
 For each mesh (default: the paper's three and bimba, casting, fandisk from ../shared/meshes), the
-embedder's carriers are chosen (:func:`meshmark.carriers.choose_carriers`, on the analysis surface
+embedder's carriers are chosen (:func:`meshmark.search.choose_carriers`, on the analysis surface
 :func:`meshmark.carriers.analysis_surface`, as the local method does); then for ``--cuts``
 random crops of each kind — plane cuts removing 10 / 30 / 50 % of the area, and balls keeping 50 %
-around a random vertex — the blind search (:func:`meshmark.carriers.find_pairs`) runs on the
+around a random vertex — the blind search (:func:`meshmark.search.find_pairs`) runs on the
 cropped mesh. Printed per mesh and kind: carriers the crop left whole (both balls), how many of
 those the search found again (centre and radius within ``--tol`` × the diagonal: 1e-4, a tenth of
 a local bin width; the analysis surface changes a little near a cut, so not exactly), the crops in
@@ -25,8 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from meshmark import attacks
-from meshmark.carriers import LocalSearch, analysis_surface, ball, choose_carriers, find_pairs, geometry
+from meshmark.carriers import analysis_surface, ball, geometry
 from meshmark.mesh import load_mesh
+from meshmark.search import LocalSearch, choose_carriers, find_pairs
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 DEFAULT = ("bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "casting", "fandisk")

@@ -9,23 +9,25 @@ from shapes import bumpy, icosphere
 
 from meshmark import attacks
 from meshmark.carriers import (
-    LocalSearch,
-    _most_separated,
     ball,
-    choose_carriers,
-    find_pairs,
     geometry,
     global_carrier,
     local_carrier,
     mean_shift,
     pair_fixed_point,
-    pair_stability,
-    proxy_geometry,
-    search_stability,
     tail_mean,
     tail_weights,
 )
 from meshmark.errors import MeshmarkError
+from meshmark.search import (
+    LocalSearch,
+    _most_separated,
+    choose_carriers,
+    find_pairs,
+    pair_stability,
+    proxy_geometry,
+    search_stability,
+)
 
 
 def test_geometry_areas_and_normals_on_the_sphere():

@@ -6,7 +6,7 @@ key undone) → :func:`detect_from` (eq. 15 per reading, the exact null tail of
 The reading of local carriers (method ``local``):
 
 The extractor does not know where the embedder put its carriers, nor at what scale: it enumerates
-every converged pair fixed point ``(c, c', R)`` the search of :func:`meshmark.carriers.find_pairs`
+every converged pair fixed point ``(c, c', R)`` the search of :func:`meshmark.search.find_pairs`
 finds over a band of radii relative to the suspect's own diagonal, builds each carrier
 (:func:`meshmark.carriers.local_carrier`) and reads its bins (eq. 13). A crop that leaves a carrier's
 two balls whole leaves it exactly as embedded, so it is among them. Every reading enters the
@@ -22,14 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import (
-    Geometry,
-    LocalSearch,
-    analysis_surface,
-    find_pairs,
-    geometry,
-    local_carrier,
-)
+from meshmark.carriers import Geometry, analysis_surface, geometry, local_carrier
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
@@ -43,6 +36,7 @@ from meshmark.payload import (
     to_hex,
     unscramble,
 )
+from meshmark.search import LocalSearch, find_pairs
 
 
 def search_for(band: tuple[float, float]) -> LocalSearch:

@@ -86,7 +86,7 @@ class Params:
         (prototype, before the analysis surface) one vertex served five or more carriers and the
         joint solve did not converge.
     local_order : which stable carriers the embedder takes first, "largest" or "smallest" radius
-        (then separated greedily, see :func:`meshmark.carriers.choose_carriers`). Smallest first
+        (then the most that stay separated, see :func:`meshmark.search.choose_carriers`). Smallest first
         was meant to pack more, smaller carriers, which crops leave whole more often; measured
         like for like it hardly matters: ``python benchmarks/bench_crop.py MESH --cuts 5 --method
         joint --set local_order=largest`` (plane 10/30/50 %, ball 50 %, of 5 each) gives bimba

@@ -68,13 +68,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import (
-    Carrier,
-    analysis_surface,
-    choose_carriers,
-    find_pairs,
-    geometry,
-)
+from meshmark.carriers import Carrier, analysis_surface, geometry
 from meshmark.detection import (
     Detection,
     Extraction,
@@ -101,6 +95,7 @@ from meshmark.regions import (
     centroid,
     norm_range,
 )
+from meshmark.search import choose_carriers, find_pairs
 
 __all__ = ["Detection", "EmbedReport", "Extraction", "Region", "analyse", "detect", "detect_arrays",
            "detect_from", "embed", "embed_arrays", "extract", "extract_arrays", "local_extraction"]
