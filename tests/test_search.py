@@ -1,0 +1,158 @@
+"""Tests of meshmark.search: the blind search for local carriers (on the proxy, finished on the
+mesh), its stability checks and the embedder's choice."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from shapes import bumpy
+
+from meshmark import attacks
+from meshmark.carriers import ball, geometry, local_carrier, mean_shift
+from meshmark.search import (
+    LocalSearch,
+    _most_separated,
+    choose_carriers,
+    find_pairs,
+    pair_stability,
+    proxy_geometry,
+    search_stability,
+)
+
+
+def test_find_pairs_recovers_whole_carriers_after_a_plane_cut():
+    # Blind recovery is not complete (see benchmarks/bench_carriers.py for the rates on real
+    # meshes); what must hold is that carriers a cut leaves whole are found again exactly.
+    V, F = bumpy(sub=4)
+    g = geometry(V, F)
+    c, p, R = find_pairs(g)
+    st = pair_stability(g, c, p, R)
+    stable = st >= 0.875
+    assert stable.sum() >= 3
+    V2, F2, vmap = attacks.crop_plane(V, F, 0.3, direction=[0, 0, 1], return_map=True)
+    kept = np.zeros(len(V), bool)
+    kept[vmap] = True
+    g2 = geometry(V2, F2)
+    c2, p2, R2 = find_pairs(g2)
+    whole = found = 0
+    for i in np.flatnonzero(stable):
+        if kept[ball(g, c[i], R[i])].all() and kept[ball(g, p[i], R[i])].all():
+            whole += 1
+            err = np.min(np.linalg.norm(c2 - c[i], axis=1) + np.abs(R2 - R[i]))
+            found += err < 1e-7 * g.diagonal
+    assert whole >= 1
+    assert found >= 1
+
+
+@pytest.fixture(scope="module")
+def bumpy_search():
+    V, F = bumpy(sub=4)
+    g = geometry(V, F)
+    s = LocalSearch()
+    return (g, s, *find_pairs(g, s))
+
+
+def test_search_stability_finds_its_own_pairs_and_not_arbitrary_points(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    # phase 1.0 is the search itself: every pair it returns is found again
+    assert np.all(search_stability(g, c[:20], R[:20], s, phases=(1.0,)) == 1.0)
+    # a point that is no fixed point is found by no search
+    assert search_stability(g, c[:1] + 0.05 * g.diagonal, R[:1], s).item() == 0.0
+    st = search_stability(g, c, R, s)
+    assert st.shape == R.shape and np.all((st >= 0) & (st <= 1))
+    assert (st == 1.0).sum() >= 3  # the wide shell reaches most pairs whatever the grid's phase
+
+
+def test_choose_carriers_orders_filters_and_separates(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    band = (0.1, 0.3)
+    for order in ("smallest", "largest"):
+        sel = choose_carriers(g, c, p, R, s, radius_band=band, separation=1.2, order=order,
+                              min_capacity=200)
+        assert sel.size >= 2
+        r = R[sel]
+        assert np.all(np.diff(r) >= 0) if order == "smallest" else np.all(np.diff(r) <= 0)
+        assert np.all((r > band[0] * g.diagonal) & (r < band[1] * g.diagonal))
+        for i in sel:
+            assert local_carrier(g, c[i], p[i], float(R[i])).capacity >= 200
+        for a in range(sel.size):
+            for b in range(a):
+                assert (np.linalg.norm(c[sel[a]] - c[sel[b]])
+                        > 1.2 * min(R[sel[a]], R[sel[b]]))
+
+
+def test_proxy_keeps_area_and_first_moment_and_ball_means():
+    V, F = bumpy(sub=5)
+    g = geometry(V, F)
+    h = 0.02 * g.diagonal
+    pg = proxy_geometry(g, h)
+    assert len(pg.V) < len(V) / 3
+    assert pg.total_area == pytest.approx(g.total_area, rel=1e-12)
+    assert np.allclose((pg.area[:, None] * pg.V).sum(0), (g.area[:, None] * g.V).sum(0),
+                       atol=1e-10)
+    # a ball of radius R ≫ h: its tapered mean moves by a small fraction of h only
+    starts = V[::997]
+    R = 0.15 * g.diagonal
+    one = mean_shift(g, starts, R, iters=1)
+    two = mean_shift(pg, starts, R, iters=1)
+    assert np.nanmax(np.linalg.norm(one - two, axis=1)) < 0.1 * h
+
+
+def test_proxy_search_returns_exact_fixed_points_of_the_mesh(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    assert s.proxy_cell > 0 and len(R) > 10
+    for i in range(len(R)):
+        C = mean_shift(g, np.array([c[i], p[i]]), float(R[i]), tol=1e-13, iters=1)
+        assert np.linalg.norm(C[0] - c[i]) < 1e-8 * R[i]
+        assert np.linalg.norm(C[1] - p[i]) < 1e-8 * R[i]
+
+
+def test_proxy_search_finds_the_stable_pairs_the_full_search_finds(bumpy_search):
+    g, s, c, p, R = bumpy_search
+
+    full = replace(s, proxy_cell=0.0)
+    c0, p0, R0 = find_pairs(g, full)
+    band = np.flatnonzero((R0 > 0.1 * g.diagonal) & (R0 < 0.3 * g.diagonal))
+    stable = band[pair_stability(g, c0[band], p0[band], R0[band], full) >= 0.875]
+    assert stable.size >= 5
+    d = np.linalg.norm(c0[stable][:, None] - c[None], axis=2) + np.abs(R0[stable][:, None] - R[None])
+    assert (d.min(axis=1) < 1e-6 * g.diagonal).mean() >= 0.8
+
+
+def _brute_most_separated(conflict):
+    n = conflict.shape[0]
+    best = ()
+    for mask in range(1 << n):
+        idx = [i for i in range(n) if mask >> i & 1]
+        if len(idx) > len(best) and not conflict[np.ix_(idx, idx)].any():
+            best = tuple(idx)
+    return len(best)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_most_separated_is_a_maximum_independent_set(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 13))
+    A = rng.random((n, n)) < rng.uniform(0.1, 0.7)
+    conflict = np.triu(A, 1)
+    conflict = conflict | conflict.T
+    sel = _most_separated(conflict)
+    assert not conflict[np.ix_(sel, sel)].any()
+    assert sel.size == _brute_most_separated(conflict)
+    assert np.all(np.diff(sel) > 0)
+
+
+def test_most_separated_prefers_the_first_among_equals_and_beats_greedy():
+    # a path 0-1-2-3: greedy from 0 takes {0, 2}; {1, 3} is as large, {0, 2} comes first
+    path = np.zeros((4, 4), bool)
+    for a in range(3):
+        path[a, a + 1] = path[a + 1, a] = True
+    assert _most_separated(path).tolist() == [0, 2]
+    # a star with its centre first: greedy takes the centre alone, the best is the 4 leaves
+    star = np.zeros((5, 5), bool)
+    star[0, 1:] = star[1:, 0] = True
+    assert _most_separated(star).tolist() == [1, 2, 3, 4]
+    # out of budget: the greedy answer, still conflict-free
+    assert _most_separated(star, budget=0).tolist() == [0]
