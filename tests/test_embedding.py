@@ -61,8 +61,11 @@ def test_embed_local_reads_back_every_bin_of_every_kept_carrier():
     assert len(sel) >= 2
     specs = [CarrierSpec(c[i], p[i], R[i]) for i in sel[:3]]
     bits = np.random.default_rng(2).integers(0, 2, 32)
-    res = embed_local(V, F, bits, specs, strength=0.1, min_count=5)
+    stages = []
+    res = embed_local(V, F, bits, specs, strength=0.1, min_count=5, progress=stages.append)
     assert len(res.specs) >= 2, f"kept {len(res.specs)} of {len(specs)}"
+    # the progress callback hears every joint step, counted
+    assert len(stages) >= res.steps and stages[0].endswith("step 1")
     assert res.V.shape == V.shape and not np.shares_memory(res.V, V)
     g2 = geometry(analysis_surface(res.V, F), F)
     for spec in res.specs:
