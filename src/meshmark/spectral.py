@@ -117,7 +117,9 @@ def lumped_mass(V, F) -> sp.dia_matrix:
     scipy.sparse.dia_matrix, (n, n) diagonal.  Vertices used by no face get mass 0.
     """
     V, F = check_arrays(V, F)
-    dbl_area, _ = _face_geometry(V, F)
+    # the doubled areas exactly as _face_geometry computes them (corner 0), without its cotangents
+    P0 = V[F[:, 0]]
+    dbl_area = np.linalg.norm(np.cross(V[F[:, 1]] - P0, V[F[:, 2]] - P0), axis=1)
     d = np.bincount(F.ravel(), weights=np.repeat(dbl_area / 6.0, 3), minlength=V.shape[0])
     return sp.diags(d, format="dia")
 
