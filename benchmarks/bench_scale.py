@@ -72,12 +72,11 @@ def make_mesh(name: str, work: Path) -> Path:
     if name != "igea4x":
         return SHARED / f"{name}.ply"
     from meshmark.attacks import subdivide
-    from meshmark.mesh import load_mesh, save_mesh
+    from meshmark.mesh import load_mesh, mesh_from_arrays, save_mesh
 
     path = work / "igea4x.ply"
     mesh = load_mesh(SHARED / "igea.ply")
-    V, F = subdivide(*subdivide(mesh.vertices, mesh.faces))
-    save_mesh(mesh.__class__(vertices=V, faces=F), path)
+    save_mesh(mesh_from_arrays(*subdivide(*subdivide(mesh.vertices, mesh.faces))), path)
     return path
 
 

@@ -185,4 +185,4 @@ def test_analysis_surface_solves_the_smoothing_step_and_ignores_placement():
     rot = Rotation.from_euler("xyz", [0.4, 1.0, -0.3]).as_matrix()
     moved = analysis_surface(3.0 * V @ rot.T + 50.0, F, 0.7)
     assert np.abs(moved - (3.0 * S @ rot.T + 50.0)).max() < 1e-9
-    assert analysis_surface(V, F, 0.0) is not None and np.array_equal(analysis_surface(V, F, 0), V)
+    assert np.array_equal(analysis_surface(V, F, 0.0), V)

@@ -140,8 +140,9 @@ def analysis_surface(V, F, smoothing: float = 1.0) -> np.ndarray:
     ``λ = 0`` returns V.
 
     Solved by a sparse Cholesky factor (CHOLMOD via cholespy; ``I − λQ`` is symmetric positive
-    definite, Q being negative semi-definite). Measured in one run on this machine, loaded:
-    bunny_12942v 0.14 s (SuperLU 0.09 s), dragon 0.51 s (0.49 s), igea 2.4 s (4.2 s). Conjugate
+    definite, Q being negative semi-definite). Measured once on this machine, loaded, by a one-off
+    script (not kept): bunny_12942v 0.14 s (SuperLU 0.09 s), dragon 0.51 s (0.49 s), igea 2.4 s
+    (4.2 s). Conjugate
     gradients were 5× slower on the bunny, whose slivers make the matrix ill-conditioned, and
     preconditioned by the factor of the unmarked mesh still took ~24 iterations per coordinate
     after an embedding step (the steps change sliver cotangents a lot): refactoring is cheaper.

@@ -241,20 +241,12 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 V[gcar.vertices] += d[:, None] * u
                 total_steps += 1
                 continue
-            if not global_done:
-                # Cho's fixed point can cycle on a small mesh (2.6k vertices: the margin went
-                # −2.0, −1.1, −1.9, −0.9 … for 8 steps); then the marked mesh's short bins are
-                # pushed to the hold, the global carrier still alone — as the local phase would,
-                # but without local carriers taking its vertices. (On the seven shared meshes the
-                # fixed point reached the margin in 2–4 steps, so this never ran there.)
-                d, u = push(V, gcar, bin_bits, GLOBAL_HOLD * global_strength,
-                            min_count=0.6 * min_count, variant=variant)
-                V = V + damping * solve_step(len(V), [(gcar.vertices, u, d, np.ones(len(d)))],
-                                             eps=eps)
-                total_steps += 1
-                continue
+            # Cho's fixed point can cycle on a small mesh (2.6k vertices: the margin went −2.0,
+            # −1.1, −1.9, −0.9 … for 8 steps); then, until the global phase ends, the step below
+            # runs with no local carrier: the marked mesh's short global bins pushed to the hold.
+            # (On the seven shared meshes the fixed point reached the margin in 2–4 steps.)
             live = [(car, strength) for car, w in zip(cars, worst, strict=True)
-                    if car is not None and np.isfinite(w)]
+                    if global_done and car is not None and np.isfinite(w)]
             if gcar is not None:
                 # held, not pushed again: bins that the local carriers' moves took below
                 # GLOBAL_HOLD of the target are brought back there, the others left alone
@@ -280,14 +272,6 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
             V = V + damping * x
             total_steps += 1
         ok = [w >= accept for w in worst]
-        if gworst < 0 and any(ok):
-            # the global carrier reads a bit wrong: the local carriers took too many of its
-            # vertices (a 2.6k-vertex sphere with two carriers of a quarter of it each); it is
-            # the one carrier every whole-surface attack relies on, so the largest local carrier
-            # makes way. (On the seven shared meshes its final margin was 0.16–0.6: never here.)
-            sizes = [car.vertices.size if car is not None and k else -1
-                     for car, k in zip(cars, ok, strict=True)]
-            ok[int(np.argmax(sizes))] = False
         result = LocalEmbedding(
             V=V, specs=tuple(s for s, k in zip(cur, ok, strict=True) if k),
             dropped=dropped + len(ok) - sum(ok), steps=total_steps, geom=geom)

@@ -98,11 +98,11 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
     the surface lumped at ``proxy_cell``·r (:func:`proxy_geometry`). Every distinct converged proxy
     pair is then finished by Newton steps on the mesh itself, so what is returned is an exact fixed
     point of the mesh (what the embedder holds and the extractor reads), only its *starts* come from
-    the proxy. Measured against the search on the mesh itself (docs/speed.md; a test repeats it on
-    a bumpy sphere): on bunny_12942v, dragon and bimba the proxy search finds 11 of 12, 6 of 6 and
-    10 of 10 of the stable pairs of the embedder's band that the full search finds, bunny and
-    dragon in a third and a seventh of the time, and its cost per level no longer grows with the
-    vertex count. ``proxy_cell = 0`` searches on the mesh itself.
+    the proxy. Measured against the search on the mesh itself (``python benchmarks/bench_search.py
+    MESH ...``; a test repeats it on a bumpy sphere): on the seven shared meshes the proxy search
+    returns 71 of the 72 stable pairs of the embedder's band that the full search finds, in 0.08–0.54
+    of its time (bunny 1.2 s against 2.8 s, dragon 0.5 s against 6.5 s), and its cost per level no
+    longer grows with the vertex count. ``proxy_cell = 0`` searches on the mesh itself.
     Returns ``(c (m,3), c' (m,3), R (m,))``.
     """
     D = geom.diagonal
@@ -129,7 +129,7 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
         r = D * s.radius_min * s.radius_step ** k
         g = surface(k)
         A = fixed(k, g)
-        B = A if kb == 0 else fixed(k + kb, surface(k + kb) if s.proxy_cell > 0 else g)
+        B = A if kb == 0 else fixed(k + kb, surface(k + kb))
         if len(A) == 0 or len(B) == 0:
             continue
         d = np.linalg.norm(A[:, None] - B[None], axis=2)

@@ -486,8 +486,8 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
         progress(f"embedding {len(specs)} local carriers"
                  + (" and the global one" if with_global else ""))
 
-    def attempt(specs):
-        res = embed_local(V0, F, bin_bits, specs, strength=params.carrier_strength,
+    def attempt(chosen):
+        res = embed_local(V0, F, bin_bits, chosen, strength=params.carrier_strength,
                           min_count=params.min_bin_count, variant=params.variant,
                           gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
@@ -534,8 +534,9 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
     res, marked, reports = attempt(specs)
     if with_global and specs and not any(r.kind == "global" for r in reports):
         # The local carriers took the global carrier's bins (on a small mesh they cover much of
-        # it: a 2.6k-vertex sphere). The global carrier is what every whole-surface attack relies
-        # on, so it is marked alone instead, when that works; never on the shared meshes.
+        # it: a 2.6k-vertex sphere, two carriers of a quarter of it each). The global carrier is
+        # what every whole-surface attack relies on, so it is marked alone instead, when that
+        # works; never needed on the seven shared meshes.
         alone = attempt([])
         if any(r.kind == "global" for r in alone[2]):
             res, marked, reports = alone
