@@ -254,3 +254,54 @@ def test_detect_on_a_mesh_too_small_to_read_says_so(tmp_path):
             assert proc.returncode == 2
             assert proc.stderr.startswith("meshmark: error: mesh too small to read")
             assert proc.stderr.count("\n") == 1
+
+
+def test_detect_writes_an_evidence_report(marked, tmp_path, capsys):
+    out, _ = marked
+    page = tmp_path / "evidence.html"
+    assert main(["detect", str(out), "--payload", PAYLOAD, "--key", "k", "--quiet",
+                 "--report", str(page)]) == 0
+    text = page.read_text(encoding="utf-8")
+    assert "Mark found." in text and _sha(out) in text and '"k"' not in text
+    assert list(tmp_path.iterdir()) == [page]                 # no temporary file left behind
+    # a wrong payload: the page says so, and detect still exits 1
+    assert main(["detect", str(out), "--payload", "0123456789abcdef", "--key", "k", "--quiet",
+                 "--report", str(page)]) == 1
+    assert "Mark not found." in page.read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize("where", ["directory", "missing-dir", "input"])
+def test_bad_report_paths_exit_2_before_any_work(marked, tmp_path, capsys, where):
+    out, _ = marked
+    before = _sha(out)
+    target = {"directory": tmp_path, "missing-dir": tmp_path / "no" / "r.html", "input": out}[where]
+    assert main(["detect", str(out), "--payload", PAYLOAD, "--key", "k", "--quiet",
+                 "--report", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("meshmark: error: ") and err.count("\n") == 1
+    assert _sha(out) == before and not (tmp_path / "no").exists()
+
+
+def test_a_failing_report_write_leaves_no_file(marked, tmp_path, capsys, monkeypatch):
+    import os
+
+    out, _ = marked
+    page = tmp_path / "evidence.html"
+    page.write_text("old report")
+
+    def fail(*_a, **_k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", fail)
+    assert main(["detect", str(out), "--payload", PAYLOAD, "--key", "k", "--quiet",
+                 "--report", str(page)]) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert page.read_text() == "old report" and list(tmp_path.iterdir()) == [page]
+
+
+def test_demo_refuses_an_output_that_is_a_file(tmp_path, capsys):
+    target = tmp_path / "taken"
+    target.write_text("mine")
+    assert main(["demo", "--out", str(target), "--quiet"]) == 2
+    assert capsys.readouterr().err.startswith("meshmark: error: ")
+    assert target.read_text() == "mine"

@@ -118,3 +118,12 @@ def test_null_tail_and_threshold_agree_with_exhaustive_enumeration(n1, n0):
         fw = np.array([1 - (1 - np.mean(corr >= v - 1e-9)) ** regions for v in values])
         ok = values[fw <= rate]
         assert tau == pytest.approx(ok.min()) if ok.size else tau == float("inf")
+
+
+def test_key_fingerprint_names_a_key_without_revealing_it():
+    from meshmark.payload import key_fingerprint
+
+    a, b = key_fingerprint("my secret"), key_fingerprint("my secret!")
+    assert a == key_fingerprint("my secret") and a != b
+    assert len(a) == 16 and int(a, 16) >= 0 and "secret" not in a
+    assert key_fingerprint(None) == "none"

@@ -4,7 +4,8 @@ One marked spot_9511v (the default ``joint``, a random payload and key) is share
 attack is applied at a modest strength and the mark must be detected, with the best carrier's
 correlation above a floor a little under what ``meshmark bench --quick`` measures (docs/RESULTS.md:
 1.00 after noise 0.1 %, 10 smoothing steps, 10-bit quantization and a 10 % crop, 0.97 after 30 %
-simplification, 0.94 after midpoint subdivision). A regression that loses the mark under one attack
+simplification and 8-bit quantization, 0.94 after midpoint subdivision; 9 bits, between the grid's
+8 and 10, read 1.00 when this test was written). A regression that loses the mark under one attack
 fails here, not only in the bench.
 """
 
@@ -38,7 +39,7 @@ def marked():
 ATTACKS = {
     "noise 0.1 %": (lambda V, F: attacks.noise(V, F, 0.1, seed=5), 0.9),
     "smoothing 10": (lambda V, F: attacks.smooth(V, F, 10), 0.9),
-    "quantization 10 bits": (lambda V, F: attacks.quantize(V, F, 10), 0.9),
+    "quantization 9 bits": (lambda V, F: attacks.quantize(V, F, 9), 0.9),
     "simplification 30 %": (lambda V, F: attacks.simplify(V, F, 0.3), 0.85),
     "midpoint subdivision": (lambda V, F: attacks.subdivide(V, F), 0.85),
     "plane crop 10 %": (lambda V, F: attacks.crop_plane(V, F, 0.1, seed=2), 0.9),

@@ -107,6 +107,65 @@ def _write_json_atomic(path, obj) -> None:
     atomic_write(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
+def _check_output(path, *inputs):
+    """An output path that can be written and is none of the inputs (checked before any work)."""
+    from pathlib import Path
+
+    out = Path(path)
+    if out.is_dir():
+        raise MeshmarkError(f"{out}: is a directory")
+    if not out.parent.is_dir():
+        raise MeshmarkError(f"{out}: directory {out.parent} does not exist")
+    if any(out.exists() and Path(i).exists() and out.samefile(i) for i in inputs):
+        raise MeshmarkError(f"{out}: refusing to overwrite the input")
+    return out
+
+
+def _write_report(path, mesh, ext, bits, args, params) -> None:
+    import hashlib
+
+    from meshmark.mesh import atomic_write
+    from meshmark.report import evidence_report
+
+    with open(args.input, "rb") as fh:
+        digest = hashlib.file_digest(fh, "sha256").hexdigest() if hasattr(hashlib, "file_digest") \
+            else hashlib.sha256(fh.read()).hexdigest()
+    atomic_write(path, evidence_report(
+        mesh.vertices, mesh.faces, ext, bits, key=args.key, params=params,
+        source_name=os.path.basename(args.input), source_sha256=digest))
+
+
+def _cmd_demo(args) -> int:
+    from pathlib import Path
+
+    from meshmark.demo import KEY, PAYLOAD, run_demo
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise MeshmarkError(f"{out}: exists and is not a directory")
+    update, close = _progress(args)
+    try:
+        rows, summary = run_demo(out, params=_params(args), progress=update)
+    finally:
+        close()
+    if args.json:
+        _print_json({"summary": summary, "attacks": [r.__dict__ for r in rows]})
+        return 0 if all(r.detected for r in rows) else 1
+    print(f"demo mesh: {summary['n_vertices']} vertices, marked in {summary['embed_seconds']:.1f} s "
+          f"with payload {PAYLOAD} and key \"{KEY}\": {summary['carriers_marked']} carriers "
+          f"(1 global), Hausdorff distance {100 * summary['hausdorff_relative']:.2f} % of the diagonal")
+    print(f"{'attack':16} {'vertices':>8} {'mark':>9} {'best corr':>9} {'found in':>9} "
+          f"{'false-positive p':>16}  file")
+    for r in rows:
+        print(f"{r.attack:16} {r.n_vertices:8d} {'FOUND' if r.detected else 'not found':>9} "
+              f"{r.max_correlation:9.3f} {f'{r.n_found}/{r.n_read}':>9} "
+              f"{r.false_positive_probability:16.3g}  {out / r.file}")
+    print(f"evidence report of the cut copy: {out / summary['report']}")
+    print(f"try: meshmark detect {out / 'cut.ply'} --payload {PAYLOAD} --key \"{KEY}\" "
+          f"--report cut-report.html")
+    return 0 if all(r.detected for r in rows) else 1
+
+
 def _cmd_extract(args) -> int:
     from meshmark.mesh import load_mesh
     from meshmark.payload import to_hex
@@ -135,15 +194,22 @@ def _cmd_extract(args) -> int:
 
 
 def _cmd_detect(args) -> int:
+    from meshmark.detection import detect_from
     from meshmark.mesh import load_mesh
-    from meshmark.watermark import detect
+    from meshmark.watermark import extract
 
     params = _params(args)
     bits = _payload_bits(args, params.n_bits)
+    report = _check_output(args.report, args.input) if args.report else None
     mesh = load_mesh(args.input)
     update, close = _progress(args)
     try:
-        det = detect(mesh, bits, key=args.key, params=params, progress=update)
+        ext = extract(mesh, key=args.key, params=params, progress=update)
+        det = detect_from(ext, bits, params)
+        if report is not None:
+            if update:
+                update("writing the evidence report")
+            _write_report(report, mesh, ext, bits, args, params)
     finally:
         close()
     if args.json:
@@ -430,6 +496,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
     p.set_defaults(func=_cmd_bench)
 
+    p = sub.add_parser("demo", help="mark a built-in mesh, attack it, detect each copy (no file needed)")
+    p.add_argument("--out", default="meshmark-demo", metavar="DIR",
+                   help="where the meshes and the evidence report go (default meshmark-demo)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
+    p.set_defaults(func=_cmd_demo)
+
     p = sub.add_parser("embed", help="watermark a mesh")
     p.add_argument("input", metavar="IN")
     p.add_argument("output", metavar="OUT")
@@ -448,6 +521,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("detect", help="is this payload in the mesh? exit 0 yes, 1 no, 2 error")
     p.add_argument("input", metavar="IN")
+    p.add_argument("--report", metavar="REPORT.html",
+                   help="also write a self-contained HTML evidence report (3D view, renders, table)")
     _add_mark_options(p, payload=True)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_cmd_detect)

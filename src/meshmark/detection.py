@@ -166,6 +166,8 @@ class RegionDetection:
     detected: bool
     partition: int = 0
     kind: str = "region"
+    centre: tuple | None = None   # a local carrier's ball, in the suspect's coordinates
+    radius: float | None = None
 
 
 @dataclass(frozen=True)
@@ -213,7 +215,7 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
             erasures=r.erasures, correlation=corr, p_value=p,
             detected=familywise(p, n_regions) <= params.false_positive_rate, partition=r.partition,
-            kind=r.kind,
+            kind=r.kind, centre=r.centre, radius=r.radius,
         ))
     n1 = int(bits.sum())
     tau = threshold(n1, params.n_bits - n1, n_regions, params.false_positive_rate)

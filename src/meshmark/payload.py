@@ -91,6 +91,17 @@ def key_schedule(key: str | None, n_bits: int) -> tuple[np.ndarray, np.ndarray]:
     return mask, perm
 
 
+def key_fingerprint(key: str | None) -> str:
+    """A public name for a key: the first 16 hex digits of HMAC-SHA256(key, "meshmark/fingerprint").
+
+    It tells two keys apart in a report without revealing either (it is a different HMAC message
+    from :func:`key_schedule`'s, so it says nothing about the mask or permutation). ``None``: "none".
+    """
+    if key is None:
+        return "none"
+    return hmac.new(key.encode("utf-8"), b"meshmark/fingerprint", hashlib.sha256).hexdigest()[:16]
+
+
 def scramble(bits, key: str | None) -> np.ndarray:
     """Payload bits → bin bits (what is embedded) under ``key``."""
     bits = np.asarray(bits, dtype=np.int8)
