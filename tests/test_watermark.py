@@ -196,3 +196,22 @@ def test_other_region_centres_round_trip(centre):
     assert report.all_bits_read_back
     det = detect_from(extract_arrays(V1, F, params=params), PAYLOAD, params)
     assert all(r.correlation == pytest.approx(1.0) for r in det.regions if r.partition == 0)
+
+
+def test_the_api_takes_and_gives_trimesh_and_arrays():
+    import trimesh
+    from shapes import bumpy
+
+    from meshmark.watermark import detect, embed
+
+    V, F = bumpy(sub=3)
+    params = Params(method="global", n_bits=32)
+    tm = trimesh.Trimesh(V, F, process=False)
+    marked, _ = embed(tm, np.arange(32) % 2, key="t", params=params)
+    assert isinstance(marked, trimesh.Trimesh) and np.array_equal(marked.faces, F)
+    assert not np.array_equal(marked.vertices, V) and np.array_equal(tm.vertices, V)  # a copy
+    assert detect(marked, np.arange(32) % 2, key="t", params=params).detected
+    W, F2 = embed((V, F), np.arange(32) % 2, key="t", params=params)[0]
+    assert np.allclose(W, marked.vertices) and np.array_equal(F2, F)
+    with pytest.raises(MeshmarkError, match="expected a Mesh"):
+        embed("bunny.ply", np.arange(32) % 2, params=params)

@@ -65,6 +65,16 @@ def _payload_bits(args, n_bits):
     return parse_hex(args.payload, n_bits)
 
 
+def _sha256_file(path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def _cmd_embed(args) -> int:
     import os
     from pathlib import Path
@@ -79,17 +89,46 @@ def _cmd_embed(args) -> int:
         raise MeshmarkError(f"output directory {dst.parent} does not exist")
     if not os.access(dst.parent.resolve(), os.W_OK):
         raise MeshmarkError(f"output directory {dst.parent} is not writable")
+    if (args.recipient is None) != (args.registry is None):
+        raise MeshmarkError("--recipient and --registry go together: the registry records who "
+                            "got which payload")
     params = _params(args)
-    bits = _payload_bits(args, params.n_bits)
     mesh = load_mesh(src)
+    registry = issued = None
+    if args.recipient is not None:
+        from meshmark.payload import parse_hex
+        from meshmark.registry import Registry
+
+        registry = Registry(args.registry)
+        issued = registry.reserve(asset=args.asset or src.name, recipient=args.recipient,
+                                  key=args.key, params=params, input_sha256=_sha256_file(src),
+                                  min_distance=args.min_distance)
+        bits = parse_hex(issued.payload, params.n_bits)
+    else:
+        bits = _payload_bits(args, params.n_bits)
     update, close = _progress(args)
     try:
-        marked, report = embed(mesh, bits, key=args.key, params=params, progress=update)
+        try:
+            marked, report = embed(mesh, bits, key=args.key, params=params, progress=update)
+        finally:
+            close()
+        save_mesh(marked, dst, **_save_options(args))
+        if registry is not None:
+            issued = registry.confirm(issued.id, output_name=dst.name,
+                                      output_sha256=_sha256_file(dst))
+    except BaseException:
+        if registry is not None:
+            registry.cancel(issued.id)
+        raise
     finally:
-        close()
-    save_mesh(marked, dst)
+        if registry is not None:
+            registry.close()
     if args.report:
-        _write_json_atomic(args.report, report.to_dict())
+        info = report.to_dict()
+        if issued is not None:
+            info["registry"] = {"mark_id": issued.id, "recipient": issued.recipient,
+                                "asset": issued.asset, "path": str(args.registry)}
+        _write_json_atomic(args.report, info)
     if not args.quiet:
         status = "all bits read back" if report.all_bits_read_back else "SOME BITS NOT READ BACK"
         unit = {"local": "local carriers", "joint": "carriers (global and local)"}.get(
@@ -98,6 +137,115 @@ def _cmd_embed(args) -> int:
               f"({status}); max displacement {report.max_displacement:.3g} "
               f"({100 * report.max_displacement / report.bbox_diagonal:.3f} % of the diagonal) "
               f"-> {dst}", file=sys.stderr)
+        if issued is not None:
+            print(f"issued payload {issued.payload} to {issued.recipient!r} for asset "
+                  f"{issued.asset!r} (mark {issued.id} in {args.registry})", file=sys.stderr)
+    return 0
+
+
+def _save_options(args) -> dict:
+    return {"recompute_normals": False} if getattr(args, "keep_normals", False) else {}
+
+
+def _cmd_trace(args) -> int:
+    from dataclasses import replace as _replace
+
+    from meshmark.mesh import load_mesh
+    from meshmark.params import Params
+    from meshmark.registry import Registry
+    from meshmark.trace import Trace, trace
+    from meshmark.watermark import extract
+
+    with Registry(args.registry, create=False) as reg:
+        rows = reg.issued(key=args.key, asset=args.asset)
+    if not rows:
+        raise MeshmarkError(f"{args.registry}: no marks issued under this key"
+                            + (f" for asset {args.asset!r}" if args.asset else ""))
+    mesh = load_mesh(args.input)
+    update, close = _progress(args)
+    groups: dict[tuple[str, int], list] = {}
+    for r in rows:
+        groups.setdefault((r.method, r.n_bits), []).append(r)
+    found = []
+    try:
+        for (method, n_bits), group in groups.items():
+            params = Params(method=method, n_bits=n_bits)
+            ext = extract(mesh, key=args.key, params=params, progress=update)
+            found.extend(trace(ext, group, params).candidates)
+    finally:
+        close()
+    # one correction over every registered payload, whatever its group
+    from meshmark.payload import familywise
+
+    n = len(rows)
+    rate = Params().false_positive_rate
+    merged = []
+    for c in found:
+        per_group = len(groups[(c.issued.method, c.issued.n_bits)])
+        raw = 1.0 - (1.0 - c.false_positive_probability) ** (1.0 / per_group) if per_group > 1 \
+            else c.false_positive_probability
+        fpp = familywise(raw, n)
+        merged.append(_replace(c, false_positive_probability=fpp, detected=c.detected and fpp <= rate))
+    merged.sort(key=lambda c: (c.false_positive_probability, -c.correlation, c.issued.id))
+    result = Trace(identified=bool(merged and merged[0].detected), candidates=tuple(merged),
+                   n_registered=n)
+    if args.json:
+        _print_json(result.to_dict())
+    else:
+        b = result.best
+        if result.identified:
+            print(f"IDENTIFIED: {b.issued.recipient!r} (asset {b.issued.asset!r}, payload "
+                  f"{b.issued.payload}, mark {b.issued.id}): correlation {b.correlation:.3f}, "
+                  f"false-positive probability {b.false_positive_probability:.3g} over {n} "
+                  "registered payloads")
+            also = [c.issued.recipient for c in result.candidates[1:] if c.detected]
+            if also:
+                print(f"also detected (several copies combined?): {', '.join(map(repr, also))}")
+        else:
+            print(f"no recipient identified among {n} registered payloads (best: "
+                  f"{b.issued.recipient!r}, correlation {b.correlation:.3f}, false-positive "
+                  f"probability {b.false_positive_probability:.3g})")
+    return 0 if result.identified else 1
+
+
+def _cmd_registry(args) -> int:
+    import csv
+    import io
+
+    from meshmark.registry import Registry
+
+    with Registry(args.registry, create=False) as reg:
+        if args.action == "show":
+            if args.id is None:
+                raise MeshmarkError("registry show needs a mark id")
+            _print_json(reg.get(args.id).to_dict())
+            return 0
+        rows = reg.issued(include_pending=args.all)
+    if args.action == "export":
+        if args.json:
+            text = json.dumps([r.to_dict() for r in rows], indent=2) + "\n"
+        else:
+            buf = io.StringIO()
+            fields = [f for f in rows[0].to_dict() if f != "params"] if rows else ["id"]
+            w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
+            w.writeheader()
+            for r in rows:
+                w.writerow(r.to_dict())
+            text = buf.getvalue()
+        if args.out:
+            from meshmark.mesh import atomic_write
+
+            atomic_write(_check_output(args.out, args.registry), text)
+        else:
+            sys.stdout.write(text)
+        return 0
+    if args.json:
+        _print_json([r.to_dict() for r in rows])
+        return 0
+    print(f"{'id':>4}  {'asset':24} {'recipient':24} {'payload':16}  {'method':7} created")
+    for r in rows:
+        print(f"{r.id:4d}  {r.asset[:24]:24} {r.recipient[:24]:24} {r.payload:16}  {r.method:7} "
+              f"{r.created}{'' if r.status == 'issued' else ' (pending)'}")
     return 0
 
 
@@ -414,6 +562,9 @@ def _add_mark_options(p, *, payload: bool) -> None:
         g = p.add_mutually_exclusive_group(required=True)
         g.add_argument("--payload", metavar="HEX", help="payload as hex (bits/4 digits)")
         g.add_argument("--message", metavar="TEXT", help="payload as a short UTF-8 message")
+        if payload == "or-recipient":
+            g.add_argument("--recipient", metavar="NAME",
+                           help="issue a fresh payload to NAME and record it in --registry")
     p.add_argument("--key", help="secret key (any string); none: the paper's plain method")
     p.add_argument("--bits", type=int, default=None, help="payload length in bits (default 64)")
     p.add_argument("--method", choices=METHODS, default=None,
@@ -506,12 +657,37 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("embed", help="watermark a mesh")
     p.add_argument("input", metavar="IN")
     p.add_argument("output", metavar="OUT")
-    _add_mark_options(p, payload=True)
+    _add_mark_options(p, payload="or-recipient")
     p.add_argument("--strength", type=float, default=None,
                    help="alpha of eq. 11 (default 0.2, the local carriers of joint 0.1; 0.1 for "
                         "--method local)")
     p.add_argument("--report", metavar="REPORT.json", help="write an embedding report")
+    p.add_argument("--registry", metavar="DB", help="SQLite registry of issued marks (with --recipient)")
+    p.add_argument("--asset", metavar="NAME", help="asset name in the registry (default: IN's file name)")
+    p.add_argument("--min-distance", type=int, default=None, metavar="D",
+                   help="issued payloads differ in at least D bits (default: a quarter of the bits)")
+    p.add_argument("--keep-normals", action="store_true",
+                   help="glTF: keep the file's vertex normals (default: recompute those of moved vertices)")
     p.set_defaults(func=_cmd_embed)
+
+    p = sub.add_parser("trace", help="whose copy is this? rank the payloads a registry issued")
+    p.add_argument("input", metavar="SUSPECT")
+    p.add_argument("--registry", metavar="DB", required=True)
+    p.add_argument("--key", help="the key the copies were marked with")
+    p.add_argument("--asset", metavar="NAME", help="only payloads issued for this asset")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
+    p.set_defaults(func=_cmd_trace)
+
+    p = sub.add_parser("registry", help="inspect a registry of issued marks: list, show ID, export")
+    p.add_argument("registry", metavar="DB")
+    p.add_argument("action", choices=["list", "show", "export"])
+    p.add_argument("id", nargs="?", type=int, help="mark id (show)")
+    p.add_argument("--json", action="store_true", help="JSON instead of a table (list) or CSV (export)")
+    p.add_argument("--out", metavar="FILE", help="export: write to FILE (atomically) instead of stdout")
+    p.add_argument("--all", action="store_true", help="include pending reservations")
+    p.add_argument("--quiet", action="store_true", help="(no progress output; accepted everywhere)")
+    p.set_defaults(func=_cmd_registry)
 
     p = sub.add_parser("extract", help="read the payload from a mesh (blind)")
     p.add_argument("input", metavar="IN")
@@ -605,6 +781,11 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"meshmark: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
               file=sys.stderr)
+        return 2
+    except Exception as exc:  # sqlite3.Error from a locked or corrupt registry, and the like
+        if type(exc).__module__.split(".")[0] not in ("sqlite3",):
+            raise
+        print(f"meshmark: error: registry: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("meshmark: interrupted", file=sys.stderr)

@@ -95,6 +95,7 @@ from meshmark.regions import (
     centroid,
     norm_range,
 )
+from meshmark.seams import weld
 from meshmark.search import choose_carriers, find_pairs
 
 __all__ = ["Detection", "EmbedReport", "Extraction", "Region", "analyse", "detect", "detect_arrays",
@@ -261,10 +262,22 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
 
     Returns
     -------
-    V_marked : (n, 3) float64 — only positions of marked regions change.
+    V_marked : (n, 3) float64 — only positions of marked regions change; vertices at exactly the
+        same position (seams) are welded for the embedding and move identically
+        (:mod:`meshmark.seams`).
     report : EmbedReport
     """
     V0, F = check_arrays(V, F)
+    welded = weld(V0, F)
+    if not welded.identity:
+        marked, report = _embed_welded(welded.vertices, welded.faces, payload, key, params, progress)
+        regions = tuple(replace(r, seed_vertex=welded.input_vertex(r.seed_vertex))
+                        for r in report.regions)
+        return welded.unweld(marked), replace(report, regions=regions)
+    return _embed_welded(V0, F, payload, key, params, progress)
+
+
+def _embed_welded(V0, F, payload, key, params: Params, progress: Progress):
     bits = payload_bits(payload, params)
     bin_bits = scramble(bits, key)
     if params.method in ("local", "joint"):
@@ -352,10 +365,17 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     region read. The consensus is voted by the default partition only.
     """
     V, F = check_arrays(V, F)
+    welded = weld(V, F)     # seams: one surface point, several vertices (meshmark.seams)
+    V, F = welded.vertices, welded.faces
     _check_readable(V, F, params)
     if params.method in ("local", "joint"):
-        return _extract_local(V, F, key, params, progress)
-    return _extract_regions(V, F, key, params, progress)
+        ext = _extract_local(V, F, key, params, progress)
+    else:
+        ext = _extract_regions(V, F, key, params, progress)
+    if welded.identity:
+        return ext
+    return replace(ext, regions=tuple(replace(r, seed_vertex=welded.input_vertex(r.seed_vertex))
+                                      for r in ext.regions))
 
 
 def _extract_regions(V, F, key, params: Params, progress: Progress = None) -> Extraction:
@@ -580,27 +600,52 @@ def _extract_local(V, F, key, params: Params, progress: Progress) -> Extraction:
 # --- Mesh-level API ------------------------------------------------------------------------------
 
 
+def _arrays(mesh) -> tuple[np.ndarray, np.ndarray]:
+    """(V, F) of a :class:`meshmark.mesh.Mesh`, a ``trimesh.Trimesh`` or a ``(V, F)`` pair."""
+    if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
+        return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    if isinstance(mesh, tuple | list) and len(mesh) == 2:
+        return np.asarray(mesh[0], dtype=np.float64), np.asarray(mesh[1], dtype=np.int64)
+    raise MeshmarkError(f"expected a Mesh, a trimesh.Trimesh or a (V, F) pair, not "
+                        f"{type(mesh).__name__}")
+
+
+def _with_vertices(mesh, V):
+    if hasattr(mesh, "with_vertices"):               # meshmark.mesh.Mesh: file structure kept
+        return mesh.with_vertices(V)
+    if type(mesh).__module__.split(".")[0] == "trimesh":
+        out = mesh.copy()                            # visuals, metadata and face order kept
+        out.vertices = V
+        return out
+    return V, np.asarray(mesh[1])
+
+
 def embed(mesh, payload, *, key: str | None = None, params: Params = Params(),
           progress: Progress = None):
-    """Watermark a :class:`meshmark.mesh.Mesh`; returns ``(marked_mesh, EmbedReport)``.
+    """Watermark a mesh; returns ``(marked_mesh, EmbedReport)``, the marked mesh of the type given.
 
-    Only vertex positions change: vertex order, faces and attributes are those of ``mesh``.
+    ``mesh``: a :class:`meshmark.mesh.Mesh` (vertex order, faces, attributes and file structure
+    kept for :func:`meshmark.mesh.save_mesh`), a ``trimesh.Trimesh`` (a copy with new vertices; the
+    Trimesh should be loaded with ``process=False``, or trimesh may have merged or reordered its
+    vertices), or a ``(V, F)`` pair. Only vertex positions change.
     """
-    V, report = embed_arrays(mesh.vertices, mesh.faces, payload, key=key, params=params,
-                             progress=progress)
-    return mesh.with_vertices(V), report
+    V, F = _arrays(mesh)
+    W, report = embed_arrays(V, F, payload, key=key, params=params, progress=progress)
+    return _with_vertices(mesh, W), report
 
 
 def extract(mesh, *, n_bits: int | None = None, key: str | None = None,
             params: Params = Params(), progress: Progress = None) -> Extraction:
-    """Blind extraction from a :class:`meshmark.mesh.Mesh`."""
+    """Blind extraction from a mesh (a ``Mesh``, ``trimesh.Trimesh`` or ``(V, F)`` pair)."""
     if n_bits is not None and n_bits != params.n_bits:
         params = params.replace(n_bits=n_bits)
-    return extract_arrays(mesh.vertices, mesh.faces, key=key, params=params, progress=progress)
+    V, F = _arrays(mesh)
+    return extract_arrays(V, F, key=key, params=params, progress=progress)
 
 
 def detect(mesh, payload, *, key: str | None = None, params: Params = Params(),
            progress: Progress = None) -> Detection:
-    """Is ``payload`` in this :class:`meshmark.mesh.Mesh`? (see :func:`detect_from`)."""
-    return detect_arrays(mesh.vertices, mesh.faces, payload, key=key, params=params,
-                         progress=progress)
+    """Is ``payload`` in this mesh (a ``Mesh``, ``trimesh.Trimesh`` or ``(V, F)`` pair)? (see
+    :func:`detect_from`)."""
+    V, F = _arrays(mesh)
+    return detect_arrays(V, F, payload, key=key, params=params, progress=progress)

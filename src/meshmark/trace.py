@@ -1,0 +1,80 @@
+"""Leak tracing: whose copy is this? (issue 10)
+
+The suspect is read once, blind (:func:`meshmark.watermark.extract_arrays` under the key), and
+every payload the registry issued under that key is scored against the reading as
+:func:`meshmark.detection.detect_from` would score it alone: the best carrier's correlation (eq. 15)
+and the exact chance that an unmarked mesh scores as well, corrected for the carriers read
+(Šidák). Testing M registered payloads is M more chances for a false match, so each payload's
+probability is corrected once more for M; a recipient is identified when the best payload's
+corrected probability is at most the false-positive rate (1e-6 by default). Issued payloads are at
+least a quarter of their bits apart (:mod:`meshmark.registry`), so a copy read without error
+correlates 1 with its own payload and at most ½ with any other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from meshmark.detection import Extraction, detect_from
+from meshmark.params import Params
+from meshmark.payload import familywise, parse_hex
+from meshmark.registry import Issued
+
+
+@dataclass(frozen=True)
+class Candidate:
+    issued: Issued
+    correlation: float
+    n_detected_regions: int
+    false_positive_probability: float   # corrected for the carriers read and the payloads tried
+    detected: bool
+
+    def to_dict(self) -> dict:
+        return {"recipient": self.issued.recipient, "asset": self.issued.asset,
+                "payload": self.issued.payload, "mark_id": self.issued.id,
+                "correlation": self.correlation, "n_detected_regions": self.n_detected_regions,
+                "false_positive_probability": self.false_positive_probability,
+                "detected": self.detected}
+
+
+@dataclass(frozen=True)
+class Trace:
+    identified: bool
+    candidates: tuple[Candidate, ...]   # best first
+    n_registered: int
+
+    @property
+    def best(self) -> Candidate | None:
+        return self.candidates[0] if self.candidates else None
+
+    def to_dict(self, top: int = 5) -> dict:
+        b = self.best if self.identified else None
+        return {
+            "identified": self.identified,
+            "recipient": b.issued.recipient if b else None,
+            "asset": b.issued.asset if b else None,
+            "payload": b.issued.payload if b else None,
+            "correlation": self.best.correlation if self.best else None,
+            "false_positive_probability": (self.best.false_positive_probability if self.best
+                                           else 1.0),
+            "n_registered": self.n_registered,
+            "also_detected": [c.issued.recipient for c in self.candidates[1:] if c.detected],
+            "candidates": [c.to_dict() for c in self.candidates[:top]],
+        }
+
+
+def trace(extraction: Extraction, issued: list[Issued], params: Params = Params()) -> Trace:
+    """Rank the ``issued`` payloads against one blind ``extraction`` of the suspect.
+
+    ``issued`` should be the registry's marks under the extraction's key with the extraction's
+    ``params.n_bits``; the ranking is by corrected false-positive probability, then correlation.
+    """
+    m = len(issued)
+    out = []
+    for row in issued:
+        det = detect_from(extraction, parse_hex(row.payload, params.n_bits), params)
+        fpp = familywise(det.false_positive_probability, m)
+        out.append(Candidate(row, det.max_correlation, det.n_detected_regions, fpp,
+                             fpp <= params.false_positive_rate and det.detected))
+    out.sort(key=lambda c: (c.false_positive_probability, -c.correlation, c.issued.id))
+    return Trace(identified=bool(out and out[0].detected), candidates=tuple(out), n_registered=m)
