@@ -208,6 +208,52 @@ def _cmd_trace(args) -> int:
     return 0 if result.identified else 1
 
 
+def _cmd_batch(args) -> int:
+    from meshmark.batch import Options, read_tasks, run_batch
+
+    if args.workers < 1:
+        raise MeshmarkError(f"--workers must be at least 1, not {args.workers}")
+    params = {k: v for k, v in (("method", args.method), ("strength", args.strength),
+                                ("n_bits", args.bits)) if v is not None}
+    _params(args)   # the same checks as a single command, before any work
+    if args.payload is not None:
+        from meshmark.payload import parse_hex
+
+        parse_hex(args.payload, args.bits or 64)
+    tasks = read_tasks(args.source, args.action, args.out)
+    options = Options(key=args.key, payload=args.payload, recipient=args.recipient,
+                      registry=args.registry, params=params, min_distance=args.min_distance)
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc=f"meshmark batch {args.action}", file=sys.stderr,
+                   unit="mesh")
+
+    def progress(done, total, record):
+        if bar is not None:
+            bar.n = done
+            bar.set_postfix_str(f"{record['status']}: {os.path.basename(record['input'])}")
+            bar.refresh()
+
+    try:
+        summary = run_batch(tasks, options, args.out, workers=args.workers,
+                            scheduler=args.scheduler, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.json:
+        _print_json({"ran": summary.ran, "done": len(summary.done), "failed": len(summary.failed),
+                     "records": list(summary.records)})
+    else:
+        print(f"batch {args.action}: {len(summary.done)} done ({summary.ran} run now, "
+              f"{len(tasks) - summary.ran} done before), {len(summary.failed)} failed; summary in "
+              f"{os.path.join(args.out, 'summary.csv')}")
+        for r in summary.failed:
+            print(f"failed: {r['input']}: {r['error']}")
+    return 1 if summary.failed else 0
+
+
 def _cmd_registry(args) -> int:
     import csv
     import io
@@ -678,6 +724,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
     p.set_defaults(func=_cmd_trace)
+
+    p = sub.add_parser("batch", help="embed, detect or trace over a directory or CSV manifest")
+    p.add_argument("action", choices=["embed", "detect", "trace"])
+    p.add_argument("source", metavar="MANIFEST.csv|DIR",
+                   help="a directory of meshes, or a CSV with columns input[,output,recipient,payload,asset]")
+    p.add_argument("--out", required=True, metavar="DIR", help="outputs and summary.csv/json go here")
+    p.add_argument("--registry", metavar="DB", help="registry of issued marks (embed with recipients; trace)")
+    p.add_argument("--key", help="secret key")
+    p.add_argument("--payload", metavar="HEX", help="payload for every row without one")
+    p.add_argument("--recipient", metavar="NAME", help="recipient for every row without one")
+    p.add_argument("--min-distance", type=int, default=None, metavar="D")
+    p.add_argument("--method", choices=("joint", "salient", "global", "local"), default=None)
+    p.add_argument("--strength", type=float, default=None)
+    p.add_argument("--bits", type=int, default=None)
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster, e.g. tcp://host:8786 (needs dask[distributed])")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_batch)
 
     p = sub.add_parser("registry", help="inspect a registry of issued marks: list, show ID, export")
     p.add_argument("registry", metavar="DB")
