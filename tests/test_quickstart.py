@@ -140,3 +140,18 @@ def test_the_report_prints_to_pdf_with_verdict_table_and_renders(quickstart, bro
     images = subprocess.run(["pdfimages", "-list", str(pdf)], capture_output=True, text=True)
     if images.returncode == 0:                      # pdfimages comes with pdftotext
         assert len(images.stdout.splitlines()) - 2 >= 4   # the four renders
+
+
+def test_the_catalogue_section_runs_as_pasted_and_traces_bob(quickstart):
+    work = quickstart[0]
+    section = README.split("## Catalogue", 1)[1].split("\n## ", 1)[0]
+    script = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    run = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", script], cwd=work, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "IDENTIFIED: 'bob'" in run.stdout and "exit 0" in run.stdout
+    for who in ("alice", "bob", "carol"):
+        assert re.search(rf"^\s+\d+\s+original\.ply\s+{who}\s+[0-9a-f]{{16}}", run.stdout, re.M), who
+    assert sorted(p.name for p in (work / "shop").glob("*.ply")) == ["original-dave.ply",
+                                                                      "original-erin.ply"]
