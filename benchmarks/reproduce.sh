@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Re-run every benchmark whose figures the README quotes; each one's output goes to docs/bench/NAME.txt
+# (the command, the commit and the date on top). Run from the project root, with the bench extra installed:
+#
+#     bash benchmarks/reproduce.sh            # every benchmark (about two hours on 2 cores)
+#     bash benchmarks/reproduce.sh crop scale # only those named
+#
+# `meshmark bench --quick --out docs` (docs/RESULTS.md, docs/results.json) is the step named `bench`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+mkdir -p docs/bench
+
+run() {
+    local name=$1; shift
+    if [[ ${#SELECTED[@]} -gt 0 && ! " ${SELECTED[*]} " =~ " ${name} " ]]; then return; fi
+    local out="docs/bench/${name}.txt" tmp
+    tmp=$(mktemp "docs/bench/.${name}.XXXXXX")
+    {
+        echo "\$ $*"
+        echo "# commit $(git rev-parse --short HEAD)$(git diff --quiet HEAD -- src || echo ' +uncommitted src'), $(date -u +%Y-%m-%dT%H:%MZ), $(nproc) cores"
+        "$@"
+    } >"$tmp"
+    mv "$tmp" "$out"
+    echo "wrote $out" >&2
+}
+
+SELECTED=("$@")
+run bench meshmark bench --quick --out docs
+run strength-0.1 meshmark bench --quick --strength 0.1 --out docs/strength-0.1
+run watermark python benchmarks/bench_watermark.py --no-igea
+run roundtrip python benchmarks/bench_roundtrip.py --payloads 10
+run false-positives python benchmarks/bench_false_positives.py --keys 1000
+run carriers python benchmarks/bench_carriers.py --cuts 5
+run search python benchmarks/bench_search.py bunny_12942v spot_9511v elephant_12471v bimba casting fandisk dragon
+run saliency python benchmarks/bench_saliency.py
+run geodesic python benchmarks/bench_geodesic.py
+run metrics python benchmarks/bench_metrics.py
+run scale python benchmarks/bench_scale.py --sizes bunny_12942v,dragon,igea
+run scale-1m python benchmarks/bench_scale.py --sizes igea4x --repeat 1 --timeout 600
+run crop python benchmarks/bench_crop.py --cuts 20 --method joint
