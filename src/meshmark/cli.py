@@ -11,8 +11,9 @@ import argparse
 import json
 import os
 import sys
+import warnings
 
-from meshmark.errors import MeshmarkError
+from meshmark.errors import MeshmarkError, MeshmarkNote
 
 
 def _print_json(obj) -> None:
@@ -834,7 +835,17 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse already printed a one-line usage error
         return 2 if exc.code not in (0, None) else 0
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings(record=True) as notes:
+            warnings.simplefilter("always", MeshmarkNote)
+            try:
+                return int(args.func(args) or 0)
+            finally:
+                for n in notes:
+                    if issubclass(n.category, MeshmarkNote):
+                        if not getattr(args, "quiet", False):
+                            print(f"meshmark: note: {n.message}", file=sys.stderr)
+                    else:  # anything else keeps Python's own report
+                        warnings.showwarning(n.message, n.category, n.filename, n.lineno)
     except MeshmarkError as exc:
         print(f"meshmark: error: {exc}", file=sys.stderr)
         return 2

@@ -7,3 +7,9 @@ Every problem a user can cause (a missing file, a corrupt mesh, a payload of the
 
 class MeshmarkError(ValueError):
     """Bad input: the message is a single line that names the problem."""
+
+
+class MeshmarkNote(UserWarning):
+    """Something the user should know that is not an error (a glTF primitive that is not triangles
+    and was left alone, say): the library warns with it, the CLI prints it as one line
+    ``meshmark: note: …`` on stderr (not with --quiet)."""

@@ -40,7 +40,7 @@ __all__ = [
     "save_mesh",
 ]
 
-_SUFFIX_FORMAT = {".ply": "ply", ".obj": "obj", ".off": "off", ".stl": "stl"}
+_SUFFIX_FORMAT = {".ply": "ply", ".obj": "obj", ".off": "off", ".stl": "stl", ".gltf": "gltf", ".glb": "glb"}
 
 # PLY scalar types → numpy kind+size (endianness added per file)
 _PLY_TYPES = {
@@ -91,7 +91,7 @@ class Mesh:
     faces : (m, 3) int64 triangles for computation (polygons fan-triangulated).
     vertex_attributes : per-vertex arrays in the file's own dtype, e.g. ``"color"`` (n,3|4),
         ``"normal"`` (n,3), ``"uv"`` (n,2); PLY also exposes other scalar vertex properties by name.
-    format : ``"ply" | "obj" | "off" | "stl"``.
+    format : ``"ply" | "obj" | "off" | "stl" | "gltf" | "glb"`` (glTF: see :mod:`meshmark.gltf`).
     source : private; what :func:`save_mesh` needs to write the same family back faithfully.
     """
 
@@ -168,7 +168,7 @@ def _format_of(path: Path) -> str:
     fmt = _SUFFIX_FORMAT.get(path.suffix.lower())
     if fmt is None:
         raise _fail(path, f"unknown mesh file extension {path.suffix or '(none)'!r} "
-                          "(expected .ply, .obj, .off or .stl)")
+                          "(expected .ply, .obj, .off, .stl, .gltf or .glb)")
     return fmt
 
 
@@ -776,11 +776,18 @@ def _load_stl(path: Path, data: bytes) -> Mesh:
 
 # --- public loading ----------------------------------------------------------------------------
 
-_LOADERS = {"ply": _load_ply, "obj": _load_obj, "off": _load_off, "stl": _load_stl}
+def _load_gltf(path: Path, data: bytes) -> Mesh:
+    from meshmark.gltf import load_gltf  # imported here: meshmark.gltf imports this module
+
+    return load_gltf(path, data)
+
+
+_LOADERS = {"ply": _load_ply, "obj": _load_obj, "off": _load_off, "stl": _load_stl,
+            "gltf": _load_gltf, "glb": _load_gltf}
 
 
 def load_mesh(path) -> Mesh:
-    """Load a PLY (ascii/binary), OBJ, OFF or STL mesh, keeping vertex order, faces and attributes.
+    """Load a PLY (ascii/binary), OBJ, OFF, STL or glTF/GLB mesh, keeping vertex order, faces and attributes.
 
     Raises
     ------
@@ -1093,7 +1100,7 @@ def atomic_write(path, data: bytes | str) -> None:
         raise
 
 
-def save_mesh(mesh: Mesh, path) -> None:
+def save_mesh(mesh: Mesh, path, *, recompute_normals: bool = True) -> None:
     """Write ``mesh`` to ``path`` atomically (temp file in the same directory + rename).
 
     The format comes from the suffix. If it is the family the mesh was loaded from, the file is written
@@ -1101,6 +1108,10 @@ def save_mesh(mesh: Mesh, path) -> None:
     mesh made in code) positions, original polygons and colours (PLY/OBJ also normals, uvs) are written
     generically: binary little-endian PLY with double positions, OBJ/OFF with full-precision text,
     binary STL (float32). Refuses to overwrite the file the mesh was loaded from.
+
+    ``.gltf``/``.glb`` go through :func:`meshmark.gltf.write_gltf`: a glTF-loaded mesh is written back
+    into its own asset, recomputing the NORMAL of moved vertices unless ``recompute_normals=False``
+    (the keyword only matters for glTF; other formats ignore it).
     """
     path = Path(path)
     fmt = _format_of(path)
@@ -1118,7 +1129,11 @@ def save_mesh(mesh: Mesh, path) -> None:
     V = mesh.vertices
     if V.ndim != 2 or V.shape[1] != 3 or not np.all(np.isfinite(V)):
         raise _fail(path, "mesh vertices must be a finite (n, 3) array")
-    if src is not None and src.kind.split("-")[0] == fmt and V.shape == src.vertices.shape:
+    if fmt in ("gltf", "glb"):
+        from meshmark.gltf import write_gltf
+
+        data = write_gltf(mesh, path, fmt, recompute_normals=recompute_normals)
+    elif src is not None and src.kind.split("-")[0] == fmt and V.shape == src.vertices.shape:
         data = _write_faithful(mesh, path)
     else:
         data = _write_generic(mesh, fmt)

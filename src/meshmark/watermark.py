@@ -412,12 +412,38 @@ def _check_readable(V, F, params: Params) -> None:
     """A suspect too small for any carrier of the payload cannot be read at all: say so (an error)
     rather than answer "not detected" from bins too sparse to mean anything. The whole mesh's
     effective vertex count bounds every region's and carrier's."""
-    (whole,) = analyse(V, F, _global_params(params))
-    held = whole.capacity
+    held = _whole_capacity(V, F, params)
     if held < params.min_capacity:
         raise MeshmarkError(
             f"mesh too small to read a {params.n_bits}-bit mark: {int(held)} effective vertices, "
             f"a carrier needs at least {params.min_capacity}; nothing could be read")
+
+
+def _whole_capacity(V, F, params: Params) -> float:
+    """The effective vertex count of the whole mesh as one carrier (0 when its vertex norms have no
+    spread at all, as on a cube's eight corners: no histogram to write into)."""
+    whole = analyse(V, F, _global_params(params))
+    return whole[0].capacity if whole else 0.0
+
+
+def _too_small(params: Params, held: float) -> str:
+    """The error of a mesh too small for the payload, naming the size that works."""
+    fit = int(held // params.min_bin_count) // 4 * 4     # a hex payload takes multiples of 4 bits
+    hint = (f"; {fit} bits would fit in one whole-mesh carrier (--bits {fit} --method global), with "
+            "little margin against attacks" if fit >= MIN_DETECTABLE_BITS else
+            f"; a mark needs at least {MIN_DETECTABLE_BITS} bits to be detectable at the "
+            f"false-positive rate, i.e. {MIN_DETECTABLE_BITS * params.min_bin_count} effective "
+            "vertices (a denser or larger mesh)")
+    has = (f"{int(held)} effective vertices (area-weighted)" if held > 0 else
+           "no spread of vertex distances from its centre to write into")
+    return (f"mesh too small to hold {params.n_bits} bits: it has {has}, a carrier needs at least "
+            f"{params.min_capacity} effective vertices "
+            f"({params.min_bin_count} per bin){hint}")
+
+
+#: the fewest payload bits a single carrier can be detected with at a false-positive rate of 1e-6:
+#: 2^-20 ≈ 9.5e-7 (every bit read right)
+MIN_DETECTABLE_BITS = 20
 
 
 def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
@@ -488,14 +514,11 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
     specs = _choose_local(geom, params)
     lo = params.local_band[0]
     measure_global = _global_measure(F, params) if joint else None
-    held = measure_global(V0).capacity if joint else 0.0
+    held = _whole_capacity(V0, F, params) if joint else 0.0
     if joint and held < params.min_capacity:
         measure_global = None  # too small for the global carrier: the local ones alone, if any
         if not specs:
-            raise MeshmarkError(
-                f"mesh too small to hold {params.n_bits} bits: it has {int(held)} effective "
-                f"vertices, a carrier needs at least {params.min_capacity} "
-                f"({params.min_bin_count} per bin)")
+            raise MeshmarkError(_too_small(params, held))
     with_global = measure_global is not None
     if not specs and not with_global:
         raise MeshmarkError(
