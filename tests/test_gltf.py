@@ -816,3 +816,68 @@ def test_assets_too_small_are_refused_naming_what_would_fit(tmp_path, name, need
     assert run.returncode == 2 and not out.exists()
     assert run.stderr.count("\n") == 1 and run.stderr.startswith("meshmark: error: ")
     assert needle in run.stderr
+
+
+def test_a_textured_two_primitive_glb_is_marked_faithfully_and_read_after_ply(tmp_path):
+    """The issue's end-to-end case: two primitives split along a UV seam, a texture, normals and a
+    node transform; embedding changes POSITION (and moved normals) only; the mark is found after
+    the marked GLB is converted to PLY and back."""
+    from meshmark.demo import demo_mesh
+    from meshmark.mesh import mesh_from_arrays
+    from meshmark.watermark import detect, embed
+
+    V, F = demo_mesh(subdivisions=5)
+    east = V[F].mean(axis=1)[:, 0] > 0
+    b = Builder()
+    prims = []
+    for side in (east, ~east):
+        used = np.unique(F[side])                        # seam vertices appear in both primitives
+        local = np.searchsorted(used, F[side])
+        P = V[used].astype(np.float32)
+        N = (P / np.linalg.norm(P, axis=1, keepdims=True)).astype(np.float32)
+        UV = np.c_[np.arctan2(P[:, 1], P[:, 0]) / (2 * np.pi) + 0.5, P[:, 2] * 0.3 + 0.5]
+        prims.append({"attributes": {"POSITION": b.acc(P, minmax=True), "NORMAL": b.acc(N),
+                                     "TEXCOORD_0": b.acc(UV.astype(np.float32))},
+                      "indices": b.acc(local.astype(np.uint32).ravel(), U32), "material": 0})
+    image_view = b.view(_png())
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+           "nodes": [{"mesh": 0, "rotation": [0.0, 0.3826834, 0.0, 0.9238795],
+                      "translation": [1.0, 2.0, 3.0], "scale": [2.0, 2.0, 2.0]}],
+           "meshes": [{"primitives": prims}],
+           "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}],
+           "textures": [{"source": 0, "sampler": 0}], "samplers": [{"magFilter": 9729}],
+           "images": [{"bufferView": image_view, "mimeType": "image/png"}]}
+    src = tmp_path / "asset.glb"
+    src.write_bytes(b.glb(doc))
+    mesh = load_mesh(src)
+    bits = np.random.default_rng(5).integers(0, 2, 64)
+    marked, report = embed(mesh, bits, key="glb")
+    assert report.n_marked_regions >= 2
+    out = tmp_path / "marked.glb"
+    save_mesh(marked, out)
+    d0, b0 = split_glb(src.read_bytes())
+    d1, b1 = split_glb(out.read_bytes())
+    positions = {p["attributes"]["POSITION"] for p in prims}
+    normals = {p["attributes"]["NORMAL"] for p in prims}
+    for key in ("asset", "scene", "scenes", "nodes", "meshes", "materials", "textures", "samplers",
+                "images"):
+        assert d1.get(key) == d0.get(key), key
+    for a, (acc0, acc1) in enumerate(zip(d0["accessors"], d1["accessors"], strict=True)):
+        if a in positions:
+            acc0, acc1 = ({k: v for k, v in x.items() if k not in ("min", "max")} for x in (acc0, acc1))
+        assert acc0 == acc1, a
+        if a not in positions | normals:                 # UVs, indices: the same values
+            assert np.array_equal(read_acc(d1, b1, a), read_acc(d0, b0, a)), a
+    iv = d0["bufferViews"][image_view]
+    iv1 = d1["bufferViews"][d1["images"][0]["bufferView"]]
+    assert b1[iv1["byteOffset"]:iv1["byteOffset"] + iv1["byteLength"]] == \
+        b0[iv["byteOffset"]:iv["byteOffset"] + iv["byteLength"]]
+    back = load_mesh(out)
+    assert np.array_equal(back.faces, mesh.faces)
+    index = weld(mesh.vertices, mesh.faces).index         # no crack along the primitives' seam
+    first = np.zeros(index.max() + 1, int)
+    first[index[::-1]] = np.arange(len(index))[::-1]
+    assert np.array_equal(back.vertices, back.vertices[first[index]])
+    ply = tmp_path / "marked.ply"
+    save_mesh(mesh_from_arrays(back.vertices, back.faces), ply)
+    assert detect(load_mesh(ply), bits, key="glb").detected
