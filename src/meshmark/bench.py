@@ -372,6 +372,10 @@ def run_bench(meshes: list[Path], out: Path, *, quick: bool, seed: int = 0, comm
               params: Params | None = None,
               progress=None, plots: bool = True, methods=METHODS) -> dict:
     """Run the bench on ``meshes`` and write results.json, RESULTS.md and plots into ``out``."""
+    for m in meshes:   # every mesh readable before anything is created or run
+        load_mesh(Path(m))
+    if out.exists() and not out.is_dir():
+        raise MeshmarkError(f"{out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     runs = [bench_mesh(Path(m), quick=quick, seed=seed, progress=progress, base=params,

@@ -90,6 +90,13 @@ def _cmd_embed(args) -> int:
         raise MeshmarkError(f"output directory {dst.parent} does not exist")
     if not os.access(dst.parent.resolve(), os.W_OK):
         raise MeshmarkError(f"output directory {dst.parent} is not writable")
+    if args.report:
+        _check_output(args.report, args.input, args.output)
+        if Path(args.report).resolve() == dst.resolve():
+            raise MeshmarkError(f"--report {args.report} is the output mesh")
+    if args.min_distance is not None and not 0 <= args.min_distance <= (args.bits or 64):
+        raise MeshmarkError(f"--min-distance must lie in 0..{args.bits or 64} bits, "
+                            f"not {args.min_distance}")
     if (args.recipient is None) != (args.registry is None):
         raise MeshmarkError("--recipient and --registry go together: the registry records who "
                             "got which payload")
@@ -302,6 +309,14 @@ def _write_json_atomic(path, obj) -> None:
     atomic_write(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
+def _require_area(V, F, path) -> None:
+    import numpy as np
+
+    e1, e2 = V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]
+    if not np.linalg.norm(np.cross(e1, e2), axis=1).sum() > 0:
+        raise MeshmarkError(f"{path}: mesh has zero surface area (all faces degenerate)")
+
+
 def _check_output(path, *inputs):
     """An output path that can be written and is none of the inputs (checked before any work)."""
     from pathlib import Path
@@ -506,6 +521,8 @@ def _cmd_regions(args) -> int:
     from meshmark.regions import voronoi_regions
     from meshmark.saliency import salient_points
 
+    if args.out:
+        _check_output(args.out, args.mesh)
     mesh = load_mesh(args.mesh)
     V, F = mesh.vertices, mesh.faces
     sp = salient_points(V, F)
@@ -548,8 +565,14 @@ def _cmd_attack(args) -> int:
             raise MeshmarkError(f"{flag} takes a percentage in [0, 100), got {x:g}")
         return x / 100.0
 
+    _check_output(args.output, args.input)
+    if args.seed < 0:
+        raise MeshmarkError(f"--seed must be a non-negative integer, not {args.seed}")
+    if args.smooth is not None and not 0 <= args.smooth <= 100_000:
+        raise MeshmarkError(f"--smooth takes 0..100000 iterations, not {args.smooth}")
     mesh = load_mesh(args.input)
     V, F, seed = mesh.vertices, mesh.faces, args.seed
+    _require_area(V, F, args.input)
     vmap = None  # for attacks that renumber vertices: carry the vertex attributes along
     if args.noise is not None:
         name = f"noise {args.noise:g}% ({args.noise_dist})"
@@ -673,8 +696,18 @@ def _cmd_bench(args) -> int:
 # --- parser ----------------------------------------------------------------------------------
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line ``meshmark: error: …`` and exit 2, like every other
+    error (argparse prints a usage block; ``--help`` still shows it)."""
+
+    def error(self, message: str):
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        print(f"meshmark: error: {command}{message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="meshmark",
         description="Robust blind watermarking of 3D triangle meshes.",
     )
@@ -832,7 +865,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse already printed a one-line usage error
+    except SystemExit as exc:  # _Parser printed its one-line error (or --help its text)
         return 2 if exc.code not in (0, None) else 0
     try:
         with warnings.catch_warnings(record=True) as notes:

@@ -523,6 +523,13 @@ def _load_ply(path: Path, data: bytes) -> Mesh:
                 loc = np.stack([offs[c] for c in "xyz"], axis=1)
             elif el is fel:
                 fvals = vals
+        # Data after the last element means the header's counts lie (a face count too small,
+        # say): refuse rather than silently drop what the header did not announce. A few bytes
+        # of padding (a trailing newline, NULs) are tolerated.
+        rest = data[off:]
+        if len(rest) > 16 or rest.strip(b"\r\n\0 "):
+            raise _fail(path, f"{len(rest)} bytes after the last element: the header's element "
+                              "counts do not match the data")
         tok = None
     V = np.stack([vvals[c].astype(np.float64) for c in "xyz"], axis=1)
     if fel is None or fprop is None or fel.count == 0:

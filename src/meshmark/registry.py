@@ -103,16 +103,25 @@ class Registry:
         if not self.path.parent.is_dir():
             raise MeshmarkError(f"{self.path}: directory {self.path.parent} does not exist")
         try:
-            self._db = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
+            if create:
+                self._db = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
+            else:  # read only: never turn someone's file into a database
+                self._db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True,
+                                           timeout=timeout, isolation_level=None)
             self._db.row_factory = sqlite3.Row
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.executescript(_SCHEMA)
+            tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master")}
+            if not create and not {"meta", "marks"} <= tables:
+                raise MeshmarkError(f"{self.path}: not a meshmark registry")
+            if create:
+                # the default rollback journal, not WAL: a reader leaves no -wal/-shm files beside
+                # the registry, and BEGIN IMMEDIATE serialises writers either way
+                self._db.executescript(_SCHEMA)
             version = self._db.execute("SELECT value FROM meta WHERE name='schema'").fetchone()
-            if version is None:
+            if version is None and create:
                 self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
-            elif int(version[0]) != SCHEMA_VERSION:
-                raise MeshmarkError(f"{self.path}: registry schema {version[0]}, this meshmark reads "
-                                    f"{SCHEMA_VERSION}")
+            elif version is None or int(version[0]) != SCHEMA_VERSION:
+                raise MeshmarkError(f"{self.path}: registry schema {version and version[0]}, this "
+                                    f"meshmark reads {SCHEMA_VERSION}")
         except sqlite3.DatabaseError as exc:
             raise MeshmarkError(f"{self.path}: not a meshmark registry ({exc})") from None
 

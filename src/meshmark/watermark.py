@@ -86,7 +86,7 @@ from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
 from meshmark.mesh import check_arrays
 from meshmark.params import Params
-from meshmark.payload import key_schedule, scramble, to_hex, unscramble
+from meshmark.payload import key_schedule, scramble, threshold, to_hex, unscramble
 from meshmark.regions import (
     Progress,
     Region,
@@ -268,7 +268,17 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     report : EmbedReport
     """
     V0, F = check_arrays(V, F)
+    bits = payload_bits(payload, params)
+    n1 = int(bits.sum())
+    if not np.isfinite(threshold(n1, params.n_bits - n1, 1, params.false_positive_rate)):
+        raise MeshmarkError(
+            f"a {params.n_bits}-bit payload cannot be detected at the false-positive rate "
+            f"{params.false_positive_rate:g} even when every bit reads right: use at least "
+            f"{MIN_DETECTABLE_BITS} bits")
     welded = weld(V0, F)
+    if welded.faces.size == 0:
+        raise MeshmarkError("mesh has zero surface area (its faces collapse when coincident "
+                            "vertices are welded)")
     if not welded.identity:
         marked, report = _embed_welded(welded.vertices, welded.faces, payload, key, params, progress)
         regions = tuple(replace(r, seed_vertex=welded.input_vertex(r.seed_vertex))
@@ -332,6 +342,13 @@ def _embed_welded(V0, F, payload, key, params: Params, progress: Progress):
             bits_read_back=int(ok.sum()), erasures=r.n_erasures,
             errors=int((~r.erased & (r.bits != bin_bits)).sum()),
         ))
+    # No silent failure: the marked mesh must carry a mark the blind detector finds.
+    if progress:
+        progress("verifying the mark blind")
+    if not detect_from(_extract_regions(marked, F, key, params), bits, params).detected:
+        raise MeshmarkError(
+            f"could not embed a {params.n_bits}-bit mark that blind detection finds on this mesh "
+            f"({params.method} method, best of {passes} passes); nothing written")
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     report = EmbedReport(
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
@@ -366,6 +383,9 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     """
     V, F = check_arrays(V, F)
     welded = weld(V, F)     # seams: one surface point, several vertices (meshmark.seams)
+    if welded.faces.size == 0:
+        raise MeshmarkError("mesh has zero surface area (its faces collapse when coincident "
+                            "vertices are welded)")
     V, F = welded.vertices, welded.faces
     _check_readable(V, F, params)
     if params.method in ("local", "joint"):
