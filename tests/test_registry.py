@@ -157,6 +157,13 @@ def test_the_cli_issues_traces_and_lists(tmp_path, capsys):
                  "--json", "--quiet"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["identified"] and out["recipient"] == "ben" and out["n_registered"] == 2
+    page = tmp_path / "trace.html"
+    assert main(["trace", str(tmp_path / "ben.ply"), "--registry", str(db), "--key", "K",
+                 "--quiet", "--report", str(page)]) == 0
+    capsys.readouterr()
+    text = page.read_text(encoding="utf-8")
+    assert "Mark found." in text and "It was issued to <strong>ben</strong>" in text
+    assert "recipient (traced)</dt><dd>ben<" in text and '"K"' not in text
     assert main(["trace", str(src), "--registry", str(db), "--key", "K", "--quiet"]) == 1
     assert "no recipient identified among 2" in capsys.readouterr().out
     assert main(["registry", str(db), "list", "--json"]) == 0

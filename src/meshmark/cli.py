@@ -164,6 +164,7 @@ def _cmd_trace(args) -> int:
     from meshmark.trace import Trace, trace
     from meshmark.watermark import extract
 
+    report_path = _check_output(args.report, args.input, args.registry) if args.report else None
     with Registry(args.registry, create=False) as reg:
         rows = reg.issued(key=args.key, asset=args.asset)
     if not rows:
@@ -174,11 +175,12 @@ def _cmd_trace(args) -> int:
     groups: dict[tuple[str, int], list] = {}
     for r in rows:
         groups.setdefault((r.method, r.n_bits), []).append(r)
-    found = []
+    found, extractions = [], {}
     try:
         for (method, n_bits), group in groups.items():
             params = Params(method=method, n_bits=n_bits)
             ext = extract(mesh, key=args.key, params=params, progress=update)
+            extractions[(method, n_bits)] = (ext, params)
             found.extend(trace(ext, group, params).candidates)
     finally:
         close()
@@ -197,6 +199,15 @@ def _cmd_trace(args) -> int:
     merged.sort(key=lambda c: (c.false_positive_probability, -c.correlation, c.issued.id))
     result = Trace(identified=bool(merged and merged[0].detected), candidates=tuple(merged),
                    n_registered=n)
+    if report_path is not None:
+        b = result.best
+        ext, params = extractions[(b.issued.method, b.issued.n_bits)]
+        from meshmark.payload import parse_hex
+
+        _write_report(report_path, mesh, ext, parse_hex(b.issued.payload, b.issued.n_bits), args,
+                      params, traced={
+            "recipient": b.issued.recipient, "asset": b.issued.asset, "mark_id": b.issued.id,
+            "n_registered": n, "trace_fpp": b.false_positive_probability})
     if args.json:
         _print_json(result.to_dict())
     else:
@@ -331,7 +342,7 @@ def _check_output(path, *inputs):
     return out
 
 
-def _write_report(path, mesh, ext, bits, args, params) -> None:
+def _write_report(path, mesh, ext, bits, args, params, traced=None) -> None:
     import hashlib
 
     from meshmark.mesh import atomic_write
@@ -342,7 +353,7 @@ def _write_report(path, mesh, ext, bits, args, params) -> None:
             else hashlib.sha256(fh.read()).hexdigest()
     atomic_write(path, evidence_report(
         mesh.vertices, mesh.faces, ext, bits, key=args.key, params=params,
-        source_name=os.path.basename(args.input), source_sha256=digest))
+        source_name=os.path.basename(args.input), source_sha256=digest, traced=traced))
 
 
 def _cmd_demo(args) -> int:
@@ -755,6 +766,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--registry", metavar="DB", required=True)
     p.add_argument("--key", help="the key the copies were marked with")
     p.add_argument("--asset", metavar="NAME", help="only payloads issued for this asset")
+    p.add_argument("--report", metavar="REPORT.html",
+                   help="also write the HTML evidence report of the best match, naming its recipient")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
     p.set_defaults(func=_cmd_trace)

@@ -198,7 +198,8 @@ def _fmt_p(p: float) -> str:
 
 def evidence_report(V, F, extraction: Extraction, payload, *, key: str | None,
                     params: Params = Params(), source_name: str = "", source_sha256: str = "",
-                    created: datetime | None = None, max_display_faces: int = 300_000) -> str:
+                    created: datetime | None = None, max_display_faces: int = 300_000,
+                    traced: dict | None = None) -> str:
     """The HTML evidence report of reading ``payload`` from the suspect mesh ``(V, F)``.
 
     Parameters
@@ -213,6 +214,9 @@ def evidence_report(V, F, extraction: Extraction, payload, *, key: str | None,
         The key the extraction used; only its fingerprint is written.
     source_name, source_sha256 : str
         The suspect file's name and the SHA-256 of its bytes.
+    traced : dict, optional
+        For ``meshmark trace``: ``recipient``, ``asset``, ``mark_id``, ``n_registered`` and the
+        false-positive probability corrected for the registered payloads (``trace_fpp``).
     """
     bits = payload_bits(payload, params)
     det = detect_from(extraction, bits, params)
@@ -282,6 +286,14 @@ def evidence_report(V, F, extraction: Extraction, payload, *, key: str | None,
     else:
         plot, plot_note = "<p>No carrier could be read.</p>", ""
 
+    if traced:
+        who = (f" It was issued to <strong>{html.escape(traced['recipient'])}</strong> (asset "
+               f"{html.escape(traced['asset'])}, mark {traced['mark_id']}); over the "
+               f"{traced['n_registered']} payloads registered under this key, the chance of so "
+               f"good a match by accident is {_fmt_p(traced['trace_fpp'])}.")
+        sentence += who if det.detected else (
+            f" It is the best of the {traced['n_registered']} payloads registered under this key "
+            f"(issued to {html.escape(traced['recipient'])}).")
     facts = {
         "verdict": word, "payload looked for": hex_payload,
         "consensus read": det.consensus,
@@ -292,6 +304,10 @@ def evidence_report(V, F, extraction: Extraction, payload, *, key: str | None,
         "best correlation": f"{det.max_correlation:.4f}", "threshold τ": f"{det.threshold:.4f}",
         "whole-mesh false-positive probability": _fmt_p(det.false_positive_probability),
         "false-positive rate of the decision": f"{params.false_positive_rate:g}",
+        **({"recipient (traced)": traced["recipient"], "asset": traced["asset"],
+            "registered payloads": str(traced["n_registered"]),
+            "false-positive probability over the registry": _fmt_p(traced["trace_fpp"])}
+           if traced else {}),
         "suspect file": source_name or "(arrays)", "suspect SHA-256": source_sha256 or "–",
         "suspect mesh": f"{len(V)} vertices, {len(F)} faces",
         "meshmark version": __version__,
