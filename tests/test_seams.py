@@ -88,3 +88,20 @@ def test_the_seamed_mesh_reads_like_the_welded_one(seamed):
     for r in a.regions:
         if r.seed_vertex >= 0:
             assert r.seed_vertex < len(W)
+
+
+def test_info_reports_the_surface_the_watermark_sees(tmp_path, capsys):
+    import json
+
+    from meshmark.cli import main
+    from meshmark.mesh import mesh_from_arrays, save_mesh
+
+    V, F = icosphere(3)
+    Vs, Fs, shared, _ = split_along_seam(V, F, V[F].mean(axis=1)[:, 0] > 0)
+    save_mesh(mesh_from_arrays(Vs, Fs), tmp_path / "seamed.ply")
+    assert main(["info", str(tmp_path / "seamed.ply"), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["n_components"] == 2 and info["n_boundary_loops"] == 2     # as stored: cut open
+    assert info["n_coincident_vertices"] == len(shared)
+    assert info["watermark_surface"] == {"n_vertices": len(V), "n_components": 1,
+                                         "n_boundary_loops": 0}           # as marked: closed

@@ -462,11 +462,20 @@ def _cmd_detect(args) -> int:
 
 def _cmd_info(args) -> int:
     from meshmark.mesh import check_mesh, load_mesh
+    from meshmark.seams import weld
 
     mesh = load_mesh(args.mesh)
     info = {"path": str(args.mesh), "format": mesh.format,
             "n_file_faces": len(mesh._polygon_arrays()[0])}
     info.update(check_mesh(mesh.vertices, mesh.faces).to_dict())
+    welded = weld(mesh.vertices, mesh.faces)
+    surface = check_mesh(welded.vertices, welded.faces) if not welded.identity else None
+    info["n_coincident_vertices"] = welded.n_merged
+    info["watermark_surface"] = {
+        "n_vertices": int(welded.vertices.shape[0]),
+        "n_components": surface.n_components if surface else info["n_components"],
+        "n_boundary_loops": surface.n_boundary_loops if surface else info["n_boundary_loops"],
+    }
     if args.json:
         _print_json(info)
         return 0
@@ -488,6 +497,14 @@ def _cmd_info(args) -> int:
           f"  closed / oriented   {info['is_closed']} / {info['is_oriented']}\n"
           f"  bbox diagonal       {info['bbox_diagonal']:.6g}\n"
           f"  vertex attributes   {attrs}")
+    ws = info["watermark_surface"]
+    print("  for the watermark:\n"
+          f"    coincident vertices welded (seams): {info['n_coincident_vertices']} -> "
+          f"{ws['n_vertices']} vertices, {ws['n_components']} components, "
+          f"{ws['n_boundary_loops']} boundary loops; copies move identically\n"
+          f"    unreferenced vertices are not moved; degenerate faces carry no area\n"
+          f"    components: the global carrier spans them all, local carriers are balls of "
+          f"surface (any component)")
     return 0
 
 
