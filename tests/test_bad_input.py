@@ -19,7 +19,7 @@ Mesh-file cases are crossed with the commands that read a mesh (embed, extract, 
 regions, attack): those that stop in the shared loader (load_mesh, the same code for every command) run
 on one command each, in rotation; a directory given as input runs on all seven and the degenerate
 meshes, which get past the loader, on all but info. glTF/GLB cases are included: load_mesh dispatches
-``.glb`` (meshmark.gltf). ``test_valid_input_is_accepted`` runs the same commands on the valid sphere:
+``.glb`` (meshmark.io.gltf). ``test_valid_input_is_accepted`` runs the same commands on the valid sphere:
 they succeed there, so a bad-input case is refused for its bad input, not because the mesh is small.
 
 Time: about 150 subprocesses of 0.3–1 s each (numpy/scipy imports) take over a minute one by one; they
@@ -50,9 +50,9 @@ import pytest
 P16 = "0123456789abcdef"  # a valid 64-bit payload
 #: embed options with which the small test sphere really embeds (about 1 s): so that a case that
 #: gets past the checks does write an output, which the snapshot then sees
-EMBED_OK = ("--payload", "ab", "--bits", "8", "--method", "global")
+EMBED_OK = ("--payload", "abcdef", "--bits", "24", "--method", "global")
 #: and the read side of the same (the default 64 bits need more vertices than the sphere has)
-READ_OK = ("--bits", "8", "--method", "global")
+READ_OK = ("--bits", "24", "--method", "global")
 MESH_COMMANDS = ("info", "salient", "regions", "extract", "detect", "embed", "attack")
 
 
@@ -63,8 +63,11 @@ MESH_COMMANDS = ("info", "salient", "regions", "extract", "detect", "embed", "at
 def _sphere() -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
-    m = trimesh.creation.icosphere(subdivisions=2)  # 162 vertices, 320 faces
-    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+    m = trimesh.creation.icosphere(subdivisions=3)  # 642 vertices, 1280 faces
+    V = np.asarray(m.vertices, dtype=np.float64)
+    # bumps: on a perfect sphere every vertex norm is the same and no histogram mark fits
+    V *= (1.0 + 0.15 * np.sin(3 * V[:, 0]) * np.cos(2 * V[:, 1]))[:, None]
+    return V, np.asarray(m.faces, dtype=np.int64)
 
 
 def _sphere_copy():
@@ -294,7 +297,7 @@ def _mesh_command(cmd: str, inp: Path, tmp: Path) -> list:
         "salient": ["salient", inp],
         "regions": ["regions", inp, "--out", out],
         "extract": ["extract", inp, "--key", "k", *READ_OK],
-        "detect": ["detect", inp, "--payload", "ab", "--key", "k", *READ_OK, "--report", tmp / "r.html"],
+        "detect": ["detect", inp, "--payload", "abcdef", "--key", "k", *READ_OK, "--report", tmp / "r.html"],
         "embed": ["embed", inp, out, *EMBED_OK],
         "attack": ["attack", inp, out, "--noise", "1"],
     }[cmd]
@@ -349,7 +352,7 @@ def _out_case(cmd: str, kind: str) -> Callable[[Path], list]:
             report = out.with_suffix(".html") if kind in ("missing-dir", "unwritable-dir") else out
             if kind == "is-dir":
                 report = tmp / "out.ply"
-            return ["detect", good, "--payload", "ab", "--key", "k", *READ_OK, "--report", report]
+            return ["detect", good, "--payload", "abcdef", "--key", "k", *READ_OK, "--report", report]
         if cmd == "regions":
             return ["regions", good, "--out", out]
         if cmd == "embed":
@@ -425,7 +428,7 @@ def _opt_case(cmd: str, *args) -> Callable[[Path], list]:
 
 
 def _embed_opts(**over) -> list:
-    o = {"--payload": "ab", "--bits": "8", "--method": "global"}
+    o = {"--payload": "abcdef", "--bits": "24", "--method": "global"}
     o.update(over)
     out = []
     for k, v in o.items():
@@ -472,7 +475,7 @@ _OPTION_CASES: dict[str, Callable[[Path], list]] = {
     "attack--quantize-non-numeric": _opt_case("attack", "--quantize", "8bits"),
     # --simplify
     "attack--simplify-100": _opt_case("attack", "--simplify", "100"),
-    "attack--simplify-leaves-too-few-faces": _opt_case("attack", "--simplify", "99.5"),
+    "attack--simplify-leaves-too-few-faces": _opt_case("attack", "--simplify", "99.99"),
     "attack-existing--simplify-nan": _opt_case("attack-existing", "--simplify", "nan"),
     "attack--simplify-non-numeric": _opt_case("attack", "--simplify", "half"),
     # --crop and --crop-ball

@@ -1,4 +1,4 @@
-"""glTF 2.0 / GLB reading and faithful write-back (meshmark.gltf through load_mesh / save_mesh).
+"""glTF 2.0 / GLB reading and faithful write-back (meshmark.io.gltf through load_mesh / save_mesh).
 
 Fixtures are built here with pygltflib and numpy (a tiny PNG made in code, UV seams, normals, an
 interleaved buffer view, a node hierarchy with rotation + non-uniform scale + translation, a camera
