@@ -570,6 +570,7 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
             ext = merge_extractions(params.method, glob, ext)
         det = detect_from(ext, bits, params)
         reports = []
+        global_found = glob is not None and det.regions[0].detected
         if glob is not None:
             g = glob.regions[0]  # payload order, key undone
             if not (~g.erased & (g.bits != bits)).any() and det.regions[0].detected:
@@ -592,17 +593,19 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
                 bits_read_back=int((~r.erased & (r.bits == bin_bits)).sum()), erasures=r.n_erasures,
                 errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
                 radius=float(found[j].spec.radius)))
-        return res, marked, reports
+        return res, marked, reports, global_found
 
-    res, marked, reports = attempt(specs)
-    if with_global and specs and not any(r.kind == "global" for r in reports):
+    res, marked, reports, global_found = attempt(specs)
+    if with_global and specs and not global_found:
         # The local carriers took the global carrier's bins (on a small mesh they cover much of
         # it: a 2.6k-vertex sphere, two carriers of a quarter of it each). The global carrier is
         # what every whole-surface attack relies on, so it is marked alone instead, when that
-        # works; never needed on the seven shared meshes.
+        # works. A global carrier that is detected but reads a bin wrong (casting: 0.97, beside
+        # three local carriers at 1.00) is not reported, and does not trigger this: falling back
+        # there dropped casting's three crop carriers for one wrong global bin.
         alone = attempt([])
         if any(r.kind == "global" for r in alone[2]):
-            res, marked, reports = alone
+            res, marked, reports, _ = alone
     if not reports:
         what = "any carrier" if with_global else "any local carrier"
         hint = "" if joint else "; try --method joint or global"
