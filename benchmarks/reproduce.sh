@@ -39,3 +39,4 @@ run metrics python benchmarks/bench_metrics.py
 run scale python benchmarks/bench_scale.py --sizes bunny_12942v,dragon,igea
 run scale-1m python benchmarks/bench_scale.py --sizes igea4x --repeat 1 --timeout 600
 run crop python benchmarks/bench_crop.py --cuts 20 --method joint
+run batch python benchmarks/bench_batch.py --copies 40
