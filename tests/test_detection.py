@@ -234,11 +234,18 @@ def test_joint_unmarked_and_wrong_keys_are_not_detected(joint_marked):
     assert not detect_arrays(W, F, bits, key="another key", params=JOINT).detected
 
 
-def test_joint_on_a_mesh_too_small_for_local_carriers_is_the_global_carrier():
-    m = trimesh.creation.icosphere(subdivisions=4)  # 2562 vertices: global yes, local no
+def test_joint_on_a_small_mesh_keeps_its_global_carrier_detected():
+    # 2562 vertices: two local carriers of a quarter of the sphere each take bins of the global
+    # carrier, which then reads 0.97 (detected, one bin wrong: not reported as marked). The local
+    # carriers are kept (casting's crop carriers were lost when this fell back to the global
+    # carrier alone); the fallback runs only when the global carrier is not detected at all.
+    m = trimesh.creation.icosphere(subdivisions=4)
     V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
     V = V * (1 + 0.05 * np.sin(5 * V[:, :1]) * np.cos(3 * V[:, 1:2]))
     bits = np.random.default_rng(0).integers(0, 2, 64)
     W, report = embed_arrays(V, F, bits, params=Params(method="joint"))
-    assert [r.kind for r in report.regions][0] == "global"
-    assert detect_arrays(W, F, bits, params=Params(method="joint")).detected
+    assert report.n_marked_regions >= 1
+    det = detect_arrays(W, F, bits, params=Params(method="joint"))
+    assert det.detected
+    (glob,) = [r for r in det.regions if r.kind == "global"]
+    assert glob.detected and glob.correlation >= 0.9
