@@ -6,8 +6,10 @@ The catalogue is ``--copies`` files cycled from the shared meshes (bunny, spot, 
 casting, bimba: 6k–13k vertices), each marked for its own recipient with a registry. Printed per
 configuration: wall time, meshes per minute, failures. The configurations run one after another on
 the same files: one process (``--workers 1``), two local processes (``--workers 2``), and a
-two-worker ``distributed.LocalCluster``. On this 2-core machine two workers can at best double the
-rate; startup (imports, numba's cache) is paid once per worker.
+two-worker ``distributed.LocalCluster``, the two-worker runs with their threads limited to the
+cores per worker (``Options.threads``, as ``meshmark batch --workers 2`` does). On this 2-core
+machine two workers can at best double the rate; startup (imports, numba's cache) is paid once per
+worker.
 """
 
 from __future__ import annotations
@@ -43,8 +45,12 @@ def main() -> None:
                    ("Dask LocalCluster, 2 workers", {"cluster": 2})]
         for label, how in configs:
             out = work / label.replace(" ", "_").replace(",", "")
+            import os
+
+            threads = max(1, (os.cpu_count() or 1) // how.get("workers", how.get("cluster", 1)))
             options = Options(key="bench", registry=str(out) + ".db",
-                              params={"method": args.method})
+                              params={"method": args.method},
+                              threads=threads if how.get("workers", 2) > 1 else None)
             tasks = read_tasks(manifest, "embed", out)
             t0 = time.perf_counter()
             if "cluster" in how:

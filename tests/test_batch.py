@@ -92,3 +92,18 @@ def test_bad_batch_arguments_exit_2(tmp_path, capsys):
                  "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.count("meshmark: error: ") == 3 and "Traceback" not in err
+
+
+def test_tasks_can_share_the_cores_instead_of_fighting_for_them():
+    import numba
+    from threadpoolctl import threadpool_info
+
+    from meshmark.batch import _thread_limit
+
+    before = numba.get_num_threads()
+    with _thread_limit(1):
+        assert numba.get_num_threads() == 1
+        assert all(p["num_threads"] == 1 for p in threadpool_info())
+    assert numba.get_num_threads() == before
+    with _thread_limit(None):                      # no limit: nothing touched
+        assert numba.get_num_threads() == before

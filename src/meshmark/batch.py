@@ -57,6 +57,7 @@ class Options:
     registry: str | None = None
     params: dict = field(default_factory=dict)   # Params fields set on the command line
     min_distance: int | None = None
+    threads: int | None = None          # BLAS / OpenMP / numba threads per task (None: as they are)
 
 
 def read_tasks(source, action: str, out_dir) -> list[Task]:
@@ -114,7 +115,8 @@ def run_task(task: Task, options: Options) -> dict:
     t0 = time.perf_counter()
     record = {**asdict(task), "status": "ok", "error": None}
     try:
-        result = _run(task, options)
+        with _thread_limit(options.threads):
+            result = _run(task, options)
         assert not set(result) & set(asdict(task)), "results must not overwrite the task's fields"
         record.update(result)
     except BaseException as exc:  # noqa: BLE001 - one bad file must not stop the batch
@@ -131,6 +133,32 @@ def run_task(task: Task, options: Options) -> dict:
             record["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
     record["seconds"] = round(time.perf_counter() - t0, 3)
     return record
+
+
+class _thread_limit:
+    """Limit BLAS/OpenMP (threadpoolctl) and numba threads inside a task: several workers on a few
+    cores, each free to use every core, oversubscribe them (measured: 2 workers on 2 cores ran
+    only 1.13× faster than one)."""
+
+    def __init__(self, n: int | None):
+        self.n, self._ctl, self._numba = n, None, None
+
+    def __enter__(self):
+        if self.n:
+            import numba
+            from threadpoolctl import threadpool_limits
+
+            self._ctl = threadpool_limits(limits=self.n)
+            self._numba = numba.get_num_threads()
+            numba.set_num_threads(min(self.n, numba.config.NUMBA_NUM_THREADS))
+        return self
+
+    def __exit__(self, *exc):
+        if self._ctl is not None:
+            import numba
+
+            self._ctl.restore_original_limits()
+            numba.set_num_threads(self._numba)
 
 
 def _run(task: Task, options: Options) -> dict:

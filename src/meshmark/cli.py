@@ -240,8 +240,14 @@ def _cmd_batch(args) -> int:
 
         parse_hex(args.payload, args.bits or 64)
     tasks = read_tasks(args.source, args.action, args.out)
+    if args.threads is not None and args.threads < 1:
+        raise MeshmarkError(f"--threads must be at least 1, not {args.threads}")
+    threads = args.threads
+    if threads is None and args.scheduler is None and args.workers > 1:
+        threads = max(1, (os.cpu_count() or 1) // args.workers)   # share the cores, don't fight
     options = Options(key=args.key, payload=args.payload, recipient=args.recipient,
-                      registry=args.registry, params=params, min_distance=args.min_distance)
+                      registry=args.registry, params=params, min_distance=args.min_distance,
+                      threads=threads)
     bar = None
     if not args.quiet and sys.stderr.isatty():
         from tqdm import tqdm
@@ -803,6 +809,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strength", type=float, default=None)
     p.add_argument("--bits", type=int, default=None)
     p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--threads", type=int, default=None, metavar="T",
+                   help="threads per task (default: the cores shared among --workers)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on a Dask cluster, e.g. tcp://host:8786 (needs dask[distributed])")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
