@@ -30,6 +30,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--copies", type=int, default=40)
     ap.add_argument("--method", default="joint")
+    ap.add_argument("--no-thread-limit", action="store_true",
+                    help="let every worker use every core (what batches did before --threads)")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-batch-"))
     try:
@@ -50,7 +52,8 @@ def main() -> None:
             threads = max(1, (os.cpu_count() or 1) // how.get("workers", how.get("cluster", 1)))
             options = Options(key="bench", registry=str(out) + ".db",
                               params={"method": args.method},
-                              threads=threads if how.get("workers", 2) > 1 else None)
+                              threads=(threads if how.get("workers", 2) > 1
+                                       and not args.no_thread_limit else None))
             tasks = read_tasks(manifest, "embed", out)
             t0 = time.perf_counter()
             if "cluster" in how:

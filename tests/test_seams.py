@@ -41,7 +41,7 @@ def test_weld_merges_exact_duplicates_in_first_appearance_order():
 def test_weld_leaves_meshes_without_duplicates_untouched():
     V, F = icosphere(2)
     w = weld(V, F)
-    assert w.identity and w.vertices is not None and np.array_equal(w.faces, F)
+    assert w.identity and np.array_equal(w.vertices, V) and np.array_equal(w.faces, F)
     assert w.unweld(V) is V
 
 

@@ -101,13 +101,9 @@ def read_tasks(source, action: str, out_dir) -> list[Task]:
 
 
 def _sha256(path) -> str:
-    import hashlib
+    from meshmark.mesh import file_sha256
 
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return file_sha256(path)
 
 
 def run_task(task: Task, options: Options) -> dict:
@@ -137,8 +133,8 @@ def run_task(task: Task, options: Options) -> dict:
 
 class _thread_limit:
     """Limit BLAS/OpenMP (threadpoolctl) and numba threads inside a task: several workers on a few
-    cores, each free to use every core, oversubscribe them (measured: 2 workers on 2 cores ran
-    only 1.13× faster than one)."""
+    cores, each free to use every core, oversubscribe them (``benchmarks/bench_batch.py
+    --no-thread-limit`` shows it)."""
 
     def __init__(self, n: int | None):
         self.n, self._ctl, self._numba = n, None, None
@@ -166,24 +162,21 @@ def _run(task: Task, options: Options) -> dict:
     from meshmark.mesh import load_mesh, save_mesh
     from meshmark.params import Params
     from meshmark.payload import parse_hex
-    from meshmark.watermark import detect, embed, extract
+    from meshmark.watermark import detect, embed
 
     params = Params(**options.params)
     if task.action == "trace":
         from meshmark.registry import Registry
-        from meshmark.trace import trace
+        from meshmark.trace import trace_suspect
 
         if not options.registry:
             raise MeshmarkError("batch trace needs --registry")
         with Registry(options.registry, create=False) as reg:
-            rows = [r for r in reg.issued(key=options.key, asset=task.asset)
-                    if r.n_bits == params.n_bits]
+            rows = reg.issued(key=options.key, asset=task.asset)
         if not rows:
             raise MeshmarkError("no marks issued under this key")
         mesh = load_mesh(task.input)
-        method = rows[0].method if len({r.method for r in rows}) == 1 else params.method
-        params = params.replace(method=method)
-        result = trace(extract(mesh, key=options.key, params=params), rows, params)
+        result, _ = trace_suspect(mesh.vertices, mesh.faces, rows, key=options.key)
         b = result.best
         return {"identified": result.identified,
                 "recipient_found": b.issued.recipient if result.identified else None,
@@ -233,12 +226,13 @@ def _run(task: Task, options: Options) -> dict:
             marked, report = embed(mesh, parse_hex(issued.payload, params.n_bits),
                                    key=options.key, params=params)
             save_mesh(marked, out)
-            reg.confirm(issued.id, output_name=out.name, output_sha256=_sha256(out))
+            digest = _sha256(out)
+            reg.confirm(issued.id, output_name=out.name, output_sha256=digest)
         except BaseException:
             reg.cancel(issued.id)
             raise
     return {"marked_payload": issued.payload, "mark_id": issued.id, "carriers": report.n_marked_regions,
-            "output_sha256": _sha256(out)}
+            "output_sha256": digest}
 
 
 @dataclass(frozen=True)

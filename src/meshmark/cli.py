@@ -66,21 +66,11 @@ def _payload_bits(args, n_bits):
     return parse_hex(args.payload, n_bits)
 
 
-def _sha256_file(path) -> str:
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _cmd_embed(args) -> int:
     import os
     from pathlib import Path
 
-    from meshmark.mesh import load_mesh, save_mesh
+    from meshmark.mesh import file_sha256, load_mesh, save_mesh
     from meshmark.watermark import embed
 
     src, dst = Path(args.input), Path(args.output)
@@ -109,7 +99,7 @@ def _cmd_embed(args) -> int:
 
         registry = Registry(args.registry)
         issued = registry.reserve(asset=args.asset or src.name, recipient=args.recipient,
-                                  key=args.key, params=params, input_sha256=_sha256_file(src),
+                                  key=args.key, params=params, input_sha256=file_sha256(src),
                                   min_distance=args.min_distance)
         bits = parse_hex(issued.payload, params.n_bits)
     else:
@@ -123,7 +113,7 @@ def _cmd_embed(args) -> int:
         save_mesh(marked, dst, **_save_options(args))
         if registry is not None:
             issued = registry.confirm(issued.id, output_name=dst.name,
-                                      output_sha256=_sha256_file(dst))
+                                      output_sha256=file_sha256(dst))
     except BaseException:
         if registry is not None:
             registry.cancel(issued.id)
@@ -156,13 +146,10 @@ def _save_options(args) -> dict:
 
 
 def _cmd_trace(args) -> int:
-    from dataclasses import replace as _replace
-
     from meshmark.mesh import load_mesh
-    from meshmark.params import Params
+    from meshmark.payload import parse_hex
     from meshmark.registry import Registry
-    from meshmark.trace import Trace, trace
-    from meshmark.watermark import extract
+    from meshmark.trace import trace_suspect
 
     report_path = _check_output(args.report, args.input, args.registry) if args.report else None
     with Registry(args.registry, create=False) as reg:
@@ -172,38 +159,15 @@ def _cmd_trace(args) -> int:
                             + (f" for asset {args.asset!r}" if args.asset else ""))
     mesh = load_mesh(args.input)
     update, close = _progress(args)
-    groups: dict[tuple[str, int], list] = {}
-    for r in rows:
-        groups.setdefault((r.method, r.n_bits), []).append(r)
-    found, extractions = [], {}
     try:
-        for (method, n_bits), group in groups.items():
-            params = Params(method=method, n_bits=n_bits)
-            ext = extract(mesh, key=args.key, params=params, progress=update)
-            extractions[(method, n_bits)] = (ext, params)
-            found.extend(trace(ext, group, params).candidates)
+        result, extractions = trace_suspect(mesh.vertices, mesh.faces, rows, key=args.key,
+                                            progress=update)
     finally:
         close()
-    # one correction over every registered payload, whatever its group
-    from meshmark.payload import familywise
-
-    n = len(rows)
-    rate = Params().false_positive_rate
-    merged = []
-    for c in found:
-        per_group = len(groups[(c.issued.method, c.issued.n_bits)])
-        raw = 1.0 - (1.0 - c.false_positive_probability) ** (1.0 / per_group) if per_group > 1 \
-            else c.false_positive_probability
-        fpp = familywise(raw, n)
-        merged.append(_replace(c, false_positive_probability=fpp, detected=c.detected and fpp <= rate))
-    merged.sort(key=lambda c: (c.false_positive_probability, -c.correlation, c.issued.id))
-    result = Trace(identified=bool(merged and merged[0].detected), candidates=tuple(merged),
-                   n_registered=n)
+    n = result.n_registered
     if report_path is not None:
         b = result.best
         ext, params = extractions[(b.issued.method, b.issued.n_bits)]
-        from meshmark.payload import parse_hex
-
         _write_report(report_path, mesh, ext, parse_hex(b.issued.payload, b.issued.n_bits), args,
                       params, traced={
             "recipient": b.issued.recipient, "asset": b.issued.asset, "mark_id": b.issued.id,
@@ -349,14 +313,10 @@ def _check_output(path, *inputs):
 
 
 def _write_report(path, mesh, ext, bits, args, params, traced=None) -> None:
-    import hashlib
-
-    from meshmark.mesh import atomic_write
+    from meshmark.mesh import atomic_write, file_sha256
     from meshmark.report import evidence_report
 
-    with open(args.input, "rb") as fh:
-        digest = hashlib.file_digest(fh, "sha256").hexdigest() if hasattr(hashlib, "file_digest") \
-            else hashlib.sha256(fh.read()).hexdigest()
+    digest = file_sha256(args.input)
     atomic_write(path, evidence_report(
         mesh.vertices, mesh.faces, ext, bits, key=args.key, params=params,
         source_name=os.path.basename(args.input), source_sha256=digest, traced=traced))

@@ -11,7 +11,6 @@ blindly. The meshes and an evidence report of the cut copy go to the output dire
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from meshmark import attacks
-from meshmark.mesh import atomic_write, mesh_from_arrays, save_mesh
+from meshmark.mesh import atomic_write, file_sha256, mesh_from_arrays, save_mesh
 from meshmark.params import Params
 from meshmark.payload import parse_hex
 
@@ -115,10 +114,9 @@ def run_demo(out: Path, *, params: Params = Params(), progress: Callable[[str], 
             cut = (Va, Fa, ext)
     say("writing the evidence report")
     Va, Fa, ext = cut
-    data = (out / "cut.ply").read_bytes()
     atomic_write(out / "report.html", evidence_report(
         Va, Fa, ext, bits, key=KEY, params=params, source_name="cut.ply",
-        source_sha256=hashlib.sha256(data).hexdigest()))
+        source_sha256=file_sha256(out / "cut.ply")))
     summary = {
         "payload": PAYLOAD, "key": KEY, "n_vertices": len(V), "n_faces": len(F),
         "carriers_marked": report.n_marked_regions, "embed_seconds": embed_s,

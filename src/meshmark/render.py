@@ -16,7 +16,7 @@ import zlib
 import numba
 import numpy as np
 
-#: The three standard views of the report: (yaw, pitch) in degrees.
+#: The report's four views: (yaw, pitch) in degrees.
 VIEWS = {"front": (0.0, 0.0), "side": (90.0, 0.0), "top": (0.0, 89.0), "back": (180.0, 0.0)}
 
 

@@ -184,7 +184,8 @@ def null_tail_svg(n1: int, n0: int, n_readings: int, rate: float, observed: floa
 
 
 def _rest_note(det: Detection, shown: list[int]) -> str:
-    rest = [r for i, r in enumerate(det.regions) if i not in set(shown)]
+    shown = set(shown)
+    rest = [r for i, r in enumerate(det.regions) if i not in shown]
     if not rest:
         return f"All {det.n_regions} readings are shown."
     best = max(r.correlation for r in rest)

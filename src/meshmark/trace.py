@@ -63,18 +63,46 @@ class Trace:
         }
 
 
-def trace(extraction: Extraction, issued: list[Issued], params: Params = Params()) -> Trace:
+def trace(extraction: Extraction, issued: list[Issued], params: Params = Params(), *,
+          n_registered: int | None = None) -> Trace:
     """Rank the ``issued`` payloads against one blind ``extraction`` of the suspect.
 
     ``issued`` should be the registry's marks under the extraction's key with the extraction's
-    ``params.n_bits``; the ranking is by corrected false-positive probability, then correlation.
+    ``params.n_bits``; each payload's probability is corrected for ``n_registered`` payloads tried
+    (default ``len(issued)``; more when other groups of the registry are tried on other
+    extractions, see :func:`trace_suspect`). Ranked by corrected probability, then correlation.
     """
-    m = len(issued)
+    m = len(issued) if n_registered is None else int(n_registered)
     out = []
     for row in issued:
         det = detect_from(extraction, parse_hex(row.payload, params.n_bits), params)
         fpp = familywise(det.false_positive_probability, m)
         out.append(Candidate(row, det.max_correlation, det.n_detected_regions, fpp,
                              fpp <= params.false_positive_rate and det.detected))
-    out.sort(key=lambda c: (c.false_positive_probability, -c.correlation, c.issued.id))
+    out.sort(key=_rank)
     return Trace(identified=bool(out and out[0].detected), candidates=tuple(out), n_registered=m)
+
+
+def _rank(c: Candidate):
+    return (c.false_positive_probability, -c.correlation, c.issued.id)
+
+
+def trace_suspect(V, F, issued: list[Issued], *, key: str | None, progress=None
+                  ) -> tuple[Trace, dict[tuple[str, int], tuple[Extraction, Params]]]:
+    """Trace a suspect mesh against every issued mark: one blind extraction per (method, bits)
+    the registry used, every payload corrected for all of them. Returns the trace and the
+    extractions (with their parameters) by ``(method, n_bits)``, e.g. for an evidence report."""
+    from meshmark.watermark import extract_arrays
+
+    groups: dict[tuple[str, int], list[Issued]] = {}
+    for row in issued:
+        groups.setdefault((row.method, row.n_bits), []).append(row)
+    found, extractions = [], {}
+    for (method, n_bits), group in groups.items():
+        params = Params(method=method, n_bits=n_bits)
+        ext = extract_arrays(V, F, key=key, params=params, progress=progress)
+        extractions[(method, n_bits)] = (ext, params)
+        found.extend(trace(ext, group, params, n_registered=len(issued)).candidates)
+    found.sort(key=_rank)
+    return (Trace(identified=bool(found and found[0].detected), candidates=tuple(found),
+                  n_registered=len(issued)), extractions)

@@ -98,6 +98,10 @@ from meshmark.regions import (
 from meshmark.seams import weld
 from meshmark.search import choose_carriers, find_pairs
 
+#: the fewest payload bits a single carrier can be detected with at a false-positive rate of 1e-6:
+#: 2^-20 ≈ 9.5e-7 (every bit read right)
+MIN_DETECTABLE_BITS = 20
+
 __all__ = ["Detection", "EmbedReport", "Extraction", "Region", "analyse", "detect", "detect_arrays",
            "detect_from", "embed", "embed_arrays", "extract", "extract_arrays", "local_extraction"]
 
@@ -460,10 +464,6 @@ def _too_small(params: Params, held: float) -> str:
             f"{params.min_capacity} effective vertices "
             f"({params.min_bin_count} per bin){hint}")
 
-
-#: the fewest payload bits a single carrier can be detected with at a false-positive rate of 1e-6:
-#: 2^-20 ≈ 9.5e-7 (every bit read right)
-MIN_DETECTABLE_BITS = 20
 
 
 def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),

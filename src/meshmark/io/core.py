@@ -200,6 +200,17 @@ def _colors_u8(mesh: Mesh):
     return np.clip(np.round(c * scale), 0, 255).astype(np.uint8)
 
 
+def file_sha256(path) -> str:
+    """SHA-256 (hex) of a file's bytes, read in 1 MiB blocks (what reports and registries record)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def atomic_write(path, data: bytes | str) -> None:
     """Write ``data`` to a temp file in the target directory, fsync, then rename over ``path``
     (keeping an existing file's permissions, else the umask's). Nothing is left on failure."""
