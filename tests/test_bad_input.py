@@ -444,6 +444,15 @@ _OPTION_CASES: dict[str, Callable[[Path], list]] = {
     "embed--bits-non-numeric": _opt_case("embed", *_embed_opts(**{"--bits": "eight"})),
     "extract--bits-inf": _opt_case("extract", "--bits", "inf"),
     "detect--bits-negative": _opt_case("detect", "--payload", P16, "--bits", "-64"),
+    # --max-distortion (a percentage, or none)
+    "embed--max-distortion-0": _opt_case("embed", *_embed_opts(), "--max-distortion", "0"),
+    "embed--max-distortion-negative": _opt_case("embed", *_embed_opts(), "--max-distortion", "-1"),
+    "embed--max-distortion-nan": _opt_case("embed", *_embed_opts(), "--max-distortion", "nan"),
+    "embed--max-distortion-100": _opt_case("embed", *_embed_opts(), "--max-distortion", "100%"),
+    "embed--max-distortion-text": _opt_case("embed", *_embed_opts(), "--max-distortion", "low"),
+    # a bound no mark fits in: refused after the work, nothing written
+    "embed--max-distortion-too-small": _opt_case("embed", *_embed_opts(), "--max-distortion",
+                                                 "0.0001"),
     # --strength
     "embed--strength-0": _opt_case("embed", *_embed_opts(), "--strength", "0"),
     "embed--strength-out-of-range": _opt_case("embed", *_embed_opts(), "--strength", "0.5"),
@@ -787,3 +796,118 @@ def test_valid_input_is_accepted(case: Case, outcomes) -> None:
     assert res.returncode in ok, f"{res.cmdline}: exit {res.returncode}\n{res.stderr}"
     assert "Traceback" not in res.stderr and "Warning" not in res.stderr, res.stderr
     assert "meshmark: error" not in res.stderr, res.stderr
+
+
+# --- fuzzing the command line ------------------------------------------------------------------
+
+_NASTY = ("nan", "-nan", "inf", "-inf", "-1", "0", "-0.0", "1e309", "99999999999999999999", "",
+          " ", "abc", "0x10", "1,5", "%", "50%", "none", "--", "-", "\x00", "é", "0.5", "2", "64",
+          "1e-300", "/", "/nonexistent/x.ply", "../../etc/passwd")
+
+
+def _subcommands():
+    from meshmark.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    # not fuzzed: --workers (spawns processes) and --scheduler (a plausible address waits for a
+    # connection; its bad values have their own case below)
+    skip = {"help", "workers", "scheduler"}
+    return {name: [a for a in p._actions if a.option_strings and a.dest not in skip]
+            for name, p in sub.choices.items() if name not in ("bench", "demo")}
+
+
+@cache
+def _fuzz_dir() -> Path:
+    import tempfile
+
+    d = Path(tempfile.mkdtemp(prefix="meshmark-fuzz-"))
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    (d / "tet.ply").write_bytes(_ply_ascii(V, F))
+    return d
+
+
+def _fuzz_argv():
+    from hypothesis import strategies as st
+
+    commands = _subcommands()
+    values = st.one_of(st.sampled_from(_NASTY), st.text(max_size=8),
+                       st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                       st.integers(-(2**70), 2**70).map(str))
+
+    @st.composite
+    def argv(draw):
+        cmd = draw(st.sampled_from(sorted(commands)))
+        out = [cmd]
+        if cmd in ("registry",):
+            out += [draw(st.sampled_from(["reg.db", "tet.ply", "missing.db"])),
+                    draw(st.sampled_from(["list", "show", "export", "drop"]))]
+        elif cmd == "batch":
+            out += [draw(st.sampled_from(["embed", "detect", "trace", "x"])), "."]
+        else:
+            out.append(draw(st.sampled_from(["tet.ply", "missing.ply", "."])))
+            if cmd in ("embed", "attack", "regions"):
+                out.append(draw(st.sampled_from(["out.ply", "tet.ply", "out.xyz", "sub/out.ply"])))
+        # usually the required options with good values, so that the others get past parsing
+        base = {"embed": ["--payload", P16], "detect": ["--payload", P16],
+                "trace": ["--registry", "missing.db"], "batch": ["--out", "batch-out"],
+                "attack": ["--noise", "0.1"]}.get(cmd, [])
+        if draw(st.booleans()) or draw(st.booleans()):
+            out += base
+        for action in draw(st.lists(st.sampled_from(commands[cmd]), max_size=4, unique=True)):
+            out.append(action.option_strings[-1])
+            if action.nargs != 0:
+                out.append(draw(values))
+        return out
+
+    return argv()
+
+
+@pytest.mark.parametrize("address", ["nan", "tcp://host-without-port", "::::"])
+def test_a_bad_scheduler_address_is_one_line(address, capsys):
+    from meshmark.cli import main
+
+    d = _fuzz_dir() / "one-mesh"
+    d.mkdir(exist_ok=True)
+    shutil.copy(_fuzz_dir() / "tet.ply", d / "tet.ply")
+    rc = main(["batch", "embed", str(d), "--out", str(d.parent / "sched-out"),
+               "--payload", P16, "--scheduler", address])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and err.startswith("meshmark: error: scheduler"), err
+
+
+def test_fuzzed_command_lines_fail_in_one_line():
+    """Random options and values on every command (a tiny valid mesh, missing files): the exit
+    status is 0, 1 or 2, an error is one ``meshmark: error:`` line, nothing escapes as a traceback,
+    and the input is never changed."""
+    import contextlib
+    import io
+
+    from hypothesis import HealthCheck, given, settings
+
+    from meshmark.cli import main
+
+    d = _fuzz_dir()
+    before = (d / "tet.ply").read_bytes()
+
+    @settings(max_examples=150, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+    @given(_fuzz_argv())
+    def check(argv):
+        err, out = io.StringIO(), io.StringIO()
+        cwd = os.getcwd()
+        os.chdir(d)
+        try:
+            with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+                rc = main(argv)
+        finally:
+            os.chdir(cwd)
+        text = err.getvalue()
+        assert rc in (0, 1, 2), (argv, rc, text)
+        assert "Traceback" not in text and "Warning" not in text, (argv, text)
+        if rc == 2:
+            lines = [x for x in text.splitlines() if x.strip() and not x.startswith("meshmark: note:")]
+            assert len(lines) == 1 and lines[0].startswith("meshmark: error: "), (argv, text)
+        assert (d / "tet.ply").read_bytes() == before
+
+    check()

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from meshmark.errors import MeshmarkError
-from meshmark.histogram import bin_of, embed_bits, read_bits
+from meshmark.histogram import bin_of, embed_bits, flatten_bins, read_bits
 
 
 def test_bins_follow_eq_7_to_10():
@@ -101,3 +101,19 @@ def test_round_trip_on_skewed_distributions(seed, n_bits, strength, skew):
     # and most bins are read at all: a round trip that erased them would pass the line above
     # (measured over 200 seeds × 1–64 bits × skew 0.2–5: at least 62 % of the bins read)
     assert ok.mean() >= 0.5
+
+
+@pytest.mark.parametrize("variant", ["mean", "variance"])
+def test_flattening_moves_every_readable_bin_to_the_level_and_keeps_bins(variant):
+    """The removal attack of docs/SECURITY.md: a marked set of norms flattened reads every bin at
+    the decision level (margin ~0), and no norm leaves its bin."""
+    rng = np.random.default_rng(4)
+    rho = rng.uniform(1.0, 2.0, 6000)
+    bits = rng.integers(0, 2, 32)
+    marked, _ = embed_bits(rho, bits, 0.2, rho_range=(1.0, 2.0), variant=variant)
+    before = read_bits(marked, 32, rho_range=(1.0, 2.0), variant=variant, strength=0.2)
+    assert np.all(np.abs(before.margin) > 0.9)
+    flat = flatten_bins(marked, 32, rho_range=(1.0, 2.0), variant=variant)
+    after = read_bits(flat, 32, rho_range=(1.0, 2.0), variant=variant, strength=0.2)
+    assert np.all(np.abs(after.margin) < 1e-3)
+    np.testing.assert_array_equal(bin_of(flat, 1.0, 2.0, 32)[0], bin_of(marked, 1.0, 2.0, 32)[0])

@@ -103,5 +103,8 @@ def test_info_reports_the_surface_the_watermark_sees(tmp_path, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["n_components"] == 2 and info["n_boundary_loops"] == 2     # as stored: cut open
     assert info["n_coincident_vertices"] == len(shared)
-    assert info["watermark_surface"] == {"n_vertices": len(V), "n_components": 1,
-                                         "n_boundary_loops": 0}           # as marked: closed
+    surface = info["watermark_surface"]
+    assert {k: surface[k] for k in ("n_vertices", "n_components", "n_boundary_loops")} == {
+        "n_vertices": len(V), "n_components": 1, "n_boundary_loops": 0}    # as marked: closed
+    assert surface["n_duplicate_faces_dropped"] == 0 and surface["n_nonmanifold_edges"] == 0
+    assert surface["diagonal"] == pytest.approx(np.linalg.norm(V.max(0) - V.min(0)))

@@ -215,3 +215,33 @@ def test_the_api_takes_and_gives_trimesh_and_arrays():
     assert np.allclose(W, marked.vertices) and np.array_equal(F2, F)
     with pytest.raises(MeshmarkError, match="expected a Mesh"):
         embed("bunny.ply", np.arange(32) % 2, params=params)
+
+
+@pytest.mark.parametrize("method", ["joint", "global"])
+def test_the_distortion_bound_holds_on_the_surface_and_is_reported(method):
+    """``max_distortion``: no vertex moves further than the bound × the diagonal, so Metro's
+    Hausdorff distance stays under it too; the mark is still found; unbounded, the same payload
+    moves vertices further (the bound did act)."""
+    from shapes import bumpy
+
+    V, F = bumpy(4, seed=12)
+    bits = np.random.default_rng(12).integers(0, 2, 64)
+    diag = float(np.linalg.norm(V.max(0) - V.min(0)))
+    free, _ = embed_arrays(V, F, bits, key="b", params=Params(method=method, max_distortion=None))
+    free_move = np.linalg.norm(free - V, axis=1).max() / diag
+    bound = 0.7 * free_move
+    params = Params(method=method, max_distortion=bound)
+    W, report = embed_arrays(V, F, bits, key="b", params=params)
+    assert np.linalg.norm(W - V, axis=1).max() <= bound * diag
+    assert surface_distances(V, F, W, F, n_samples=50_000).hausdorff_relative <= bound
+    assert report.max_distortion == bound and report.to_dict()["max_distortion"] == bound
+    assert detect_from(extract_arrays(W, F, key="b", params=params), bits, params).detected
+
+
+def test_a_bound_no_mark_fits_in_is_refused_saying_so():
+    from shapes import bumpy
+
+    V, F = bumpy(4, seed=12)
+    with pytest.raises(MeshmarkError, match="distortion bound of 0.001 %"):
+        embed_arrays(V, F, np.random.default_rng(1).integers(0, 2, 64), key="b",
+                     params=Params(max_distortion=1e-5))

@@ -26,6 +26,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from meshmark.errors import MeshmarkError
+
 ACTIONS = ("embed", "detect", "trace")
 SUFFIXES = (".ply", ".obj", ".off", ".stl", ".glb", ".gltf")
 
@@ -62,7 +64,6 @@ class Options:
 
 def read_tasks(source, action: str, out_dir) -> list[Task]:
     """The tasks of a batch from a directory of meshes or a CSV manifest."""
-    from meshmark.errors import MeshmarkError
 
     if action not in ACTIONS:
         raise MeshmarkError(f"batch action must be one of {', '.join(ACTIONS)}, not {action!r}")
@@ -322,8 +323,13 @@ def _execute(todo: list[Task], options: Options, workers: int, scheduler):
         from distributed import Client, as_completed
 
         own = isinstance(scheduler, str)
-        client = Client(scheduler) if own else (
-            scheduler if isinstance(scheduler, Client) else Client(scheduler))
+        if own:
+            try:
+                client = Client(scheduler, timeout="10s")
+            except (ValueError, TypeError, OSError, TimeoutError) as exc:
+                raise MeshmarkError(f"scheduler {scheduler!r}: cannot connect ({exc})") from None
+        else:
+            client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
         try:
             futures = client.map(run_task, todo, options=options, pure=False)
             for fut in as_completed(futures):

@@ -54,7 +54,7 @@ import numpy as np
 from numba import njit, prange
 
 from meshmark.errors import MeshmarkError
-from meshmark.mesh import check_arrays
+from meshmark.mesh import check_arrays, surface_diagonal
 
 # --- per-mesh geometry, computed once ------------------------------------------------------------
 
@@ -68,7 +68,7 @@ class Geometry:
     V : (n, 3) float64, F : (m, 3) int64
     area : (n,) lumped vertex area (eq. 2; 0 for unreferenced vertices)
     normal : (n, 3) unit area-weighted vertex normals (0 where undefined)
-    diagonal : bounding-box diagonal of the referenced vertices
+    diagonal : the surface's size, :func:`meshmark.mesh.surface_diagonal` (tiny parts left out)
     grid : spatial hash of the vertices (see :func:`_build_grid`)
     vector_area : (n, 3) a third of the adjacent faces' vector areas ``½(b − a)×(c − a)``
     """
@@ -119,8 +119,7 @@ def geometry(V, F, *, cell: float | None = None) -> Geometry:
     used = area > 0
     if not used.any():
         raise MeshmarkError("mesh has zero surface area")
-    P = V[used]
-    diag = float(np.linalg.norm(P.max(0) - P.min(0)))
+    diag = surface_diagonal(V, F, area=area)
     cell = 0.04 * diag if cell is None else float(cell)
     return Geometry(V=V, F=F, area=area, normal=normal, diagonal=diag,
                     grid=_build_grid(V, area, cell), vector_area=vector_area)

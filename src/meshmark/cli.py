@@ -54,8 +54,27 @@ def _params(args, **extra):
         changes["method"] = args.method
     if getattr(args, "regions", None) is not None:
         changes["n_regions"] = args.regions
+    if hasattr(args, "max_distortion"):
+        changes["max_distortion"] = args.max_distortion
     changes.update(extra)
     return Params(**changes)
+
+
+def _percent_or_none(text: str):
+    """``--max-distortion``: a percentage of the diagonal ("0.3" or "0.3%") as a fraction, or
+    "none" for no bound."""
+    import argparse
+    import math
+
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text.strip().removesuffix("%"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a percentage: {text!r}") from None
+    if not (math.isfinite(value) and 0 < value < 100):
+        raise argparse.ArgumentTypeError(f"must be a percentage in (0, 100) or none, not {text!r}")
+    return value / 100
 
 
 def _payload_bits(args, n_bits):
@@ -133,8 +152,10 @@ def _cmd_embed(args) -> int:
             report.method, "regions")
         print(f"marked {report.n_marked_regions}/{report.n_regions} {unit} of {src.name} "
               f"({status}); max displacement {report.max_displacement:.3g} "
-              f"({100 * report.max_displacement / report.bbox_diagonal:.3f} % of the diagonal) "
-              f"-> {dst}", file=sys.stderr)
+              f"({100 * report.max_displacement / report.bbox_diagonal:.3f} % of the diagonal"
+              + ("" if report.max_distortion is None else
+                 f", bound {100 * report.max_distortion:g} %")
+              + f") -> {dst}", file=sys.stderr)
         if issued is not None:
             print(f"issued payload {issued.payload} to {issued.recipient!r} for asset "
                   f"{issued.asset!r} (mark {issued.id} in {args.registry})", file=sys.stderr)
@@ -198,6 +219,8 @@ def _cmd_batch(args) -> int:
         raise MeshmarkError(f"--workers must be at least 1, not {args.workers}")
     params = {k: v for k, v in (("method", args.method), ("strength", args.strength),
                                 ("n_bits", args.bits)) if v is not None}
+    if hasattr(args, "max_distortion"):
+        params["max_distortion"] = args.max_distortion
     _params(args)   # the same checks as a single command, before any work
     if args.payload is not None:
         from meshmark.payload import parse_hex
@@ -427,7 +450,7 @@ def _cmd_detect(args) -> int:
 
 
 def _cmd_info(args) -> int:
-    from meshmark.mesh import check_mesh, load_mesh
+    from meshmark.mesh import TINY_PART, check_mesh, load_mesh, surface_diagonal
     from meshmark.seams import weld
 
     mesh = load_mesh(args.mesh)
@@ -441,6 +464,10 @@ def _cmd_info(args) -> int:
         "n_vertices": int(welded.vertices.shape[0]),
         "n_components": surface.n_components if surface else info["n_components"],
         "n_boundary_loops": surface.n_boundary_loops if surface else info["n_boundary_loops"],
+        "n_nonmanifold_edges": (surface.n_nonmanifold_edges if surface
+                                else info["n_nonmanifold_edges"]),
+        "n_duplicate_faces_dropped": welded.n_duplicate_faces,
+        "diagonal": surface_diagonal(welded.vertices, welded.faces),
     }
     if args.json:
         _print_json(info)
@@ -468,9 +495,14 @@ def _cmd_info(args) -> int:
           f"    coincident vertices welded (seams): {info['n_coincident_vertices']} -> "
           f"{ws['n_vertices']} vertices, {ws['n_components']} components, "
           f"{ws['n_boundary_loops']} boundary loops; copies move identically\n"
+          f"    repeated faces dropped: {ws['n_duplicate_faces_dropped']} (their area would count "
+          f"twice)\n"
           f"    unreferenced vertices are not moved; degenerate faces carry no area\n"
+          f"    non-manifold edges ({ws['n_nonmanifold_edges']}): the cotan Laplacian sums every "
+          f"face on an edge (well-posed); carriers are balls of surface, not charts\n"
           f"    components: the global carrier spans them all, local carriers are balls of "
-          f"surface (any component)")
+          f"surface (any component); parts under {100 * TINY_PART:g} % of the area do not "
+          f"count for the size (diagonal {ws['diagonal']:.6g})")
     return 0
 
 
@@ -619,6 +651,20 @@ def _cmd_attack(args) -> int:
     return 0
 
 
+def _add_distortion_option(p) -> None:
+    import argparse
+
+    from meshmark.params import DEFAULT_MAX_DISTORTION
+
+    # SUPPRESS: the attribute exists only when given ("none" parses to None, no bound)
+    p.add_argument("--max-distortion", type=_percent_or_none, default=argparse.SUPPRESS,
+                   metavar="PERCENT",
+                   help="no vertex moves further than this percentage of the bounding-box diagonal, "
+                        "so neither does the Hausdorff distance (default "
+                        f"{100 * DEFAULT_MAX_DISTORTION:g}; none: no bound); exit 2 if the payload "
+                        "cannot be carried within it")
+
+
 def _add_mark_options(p, *, payload: bool) -> None:
     from meshmark.params import METHODS
 
@@ -735,6 +781,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strength", type=float, default=None,
                    help="alpha of eq. 11 (default 0.2, the local carriers of joint 0.1; 0.1 for "
                         "--method local)")
+    _add_distortion_option(p)
     p.add_argument("--report", metavar="REPORT.json", help="write an embedding report")
     p.add_argument("--registry", metavar="DB", help="SQLite registry of issued marks (with --recipient)")
     p.add_argument("--asset", metavar="NAME", help="asset name in the registry (default: IN's file name)")
@@ -767,6 +814,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-distance", type=int, default=None, metavar="D")
     p.add_argument("--method", choices=("joint", "salient", "global", "local"), default=None)
     p.add_argument("--strength", type=float, default=None)
+    _add_distortion_option(p)
     p.add_argument("--bits", type=int, default=None)
     p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
     p.add_argument("--threads", type=int, default=None, metavar="T",

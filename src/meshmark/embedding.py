@@ -117,6 +117,27 @@ def solve_step(n, pushes, *, eps: float = 0.02) -> np.ndarray:
     return np.linalg.solve(M, bvec[..., None])[..., 0]
 
 
+def clip_moves(V, V0, limit: float | None) -> np.ndarray:
+    """``V`` with every vertex's displacement from ``V0`` shortened to at most ``limit``.
+
+    The distortion bound (``Params.max_distortion``): the largest vertex displacement bounds the
+    Hausdorff distance between the two surfaces — a point ``Σ bᵢvᵢ'`` of a marked triangle lies
+    within ``Σ bᵢ|vᵢ' − vᵢ| ≤ limit`` of the point ``Σ bᵢvᵢ`` of the original one, and conversely —
+    so clipping every step of the embedding to it bounds what Metro measures, by construction.
+    ``None``: no bound.
+    """
+    if limit is None:
+        return V
+    d = V - V0
+    n = np.linalg.norm(d, axis=1)
+    over = n > limit
+    if not over.any():
+        return V
+    V = V.copy()
+    V[over] = V0[over] + d[over] * (limit / n[over])[:, None]
+    return V
+
+
 def push(V, car: Carrier, bin_bits, strength, *, min_count: float, variant: str):
     """Norm changes that bring ``car``'s bins to their targets (eq. 11–12) from positions V."""
     rho = car.norms(V)
@@ -150,7 +171,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 gamma: float = 1.0, beta: float = 1.0, taper_start: float = 0.7,
                 range_quantiles=(0.02, 0.9), smoothing: float = 1.0, max_steps: int = 14,
                 accept: float = 0.5, rounds: int = 3, eps: float = 0.02,
-                damping: float = 0.7, geom0: Geometry | None = None,
+                damping: float = 0.7, geom0: Geometry | None = None, max_move: float | None = None,
                 global_carrier: Callable[[np.ndarray], Carrier] | None = None,
                 global_strength: float | None = None,
                 trace: list | None = None,
@@ -165,6 +186,9 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     demands conflict with its neighbours') is dropped and the others are marked again from the
     original positions, so that no distortion is spent on a carrier nobody will read (``rounds``).
     ``geom0``: the analysis-surface geometry of V0 if the caller has it (every round starts there).
+    ``max_move``: every step is clipped to this largest vertex displacement from V0
+    (:func:`clip_moves`); the following steps push the bins that clipping left short with the
+    other vertices.
 
     ``global_carrier``: when given, ``global_carrier(V)`` measures Cho's whole-mesh carrier on
     positions V (method ``joint``), marked first at ``global_strength`` by Cho's fixed point (at
@@ -239,6 +263,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                             variant=variant)
                 V = V0.copy()
                 V[gcar.vertices] += d[:, None] * u
+                V = clip_moves(V, V0, max_move)
                 total_steps += 1
                 continue
             # Cho's fixed point can cycle on a small mesh (2.6k vertices: the margin went −2.0,
@@ -269,7 +294,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
             # a damped step: overlapping carriers' full steps overshoot each other and can cycle
             # (measured on bunny and spot: full steps left 1 of 4 and 2 of 5 carriers unconverged
             # after 10 steps, 0.7 × the step none)
-            V = V + damping * x
+            V = clip_moves(V + damping * x, V0, max_move)
             total_steps += 1
         ok = [w >= accept for w in worst]
         result = LocalEmbedding(

@@ -157,6 +157,30 @@ def _levels(variant, strength):
     raise MeshmarkError(f"unknown histogram variant {variant!r} (use 'mean' or 'variance')")
 
 
+def _exponents(x, index, weights, target, n_bits, variant, *, safe_high) -> np.ndarray:
+    """Per bin, the exponent k of the in-bin map (eq. 11) that brings the bin's weighted statistic to
+    ``target``: a vectorised bisection on log2 k for every bin at once (the statistic decreases as
+    k grows). Where ``safe_high``, the end of the bracket whose statistic is at or above the target
+    is taken, elsewhere the one at or below it."""
+    log_lo = np.full(n_bits, -_LOGK_SPAN)
+    log_hi = np.full(n_bits, _LOGK_SPAN)
+    inside = index >= 0
+    xi, bi, wi = x[inside], index[inside], weights[inside]
+    den = np.bincount(bi, weights=wi, minlength=n_bits)
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (log_lo + log_hi)
+        stat = np.bincount(
+            bi, weights=_statistic(_power(xi, 2.0 ** mid[bi], variant), variant) * wi,
+            minlength=n_bits,
+        )
+        with np.errstate(invalid="ignore", divide="ignore"):
+            stat = stat / den
+        too_high = stat > target  # need a larger k
+        log_lo = np.where(too_high, mid, log_lo)
+        log_hi = np.where(too_high, log_hi, mid)
+    return np.where(safe_high, 2.0**log_lo, 2.0**log_hi)
+
+
 def embed_bits(
     rho,
     bits,
@@ -202,33 +226,34 @@ def embed_bits(
     # Bins already on the right side of their target keep k = 1 (no distortion).
     need = usable & np.where(bits == 1, current < hi, current > lo)
 
-    # Vectorised bisection on log2 k for every bin at once; the statistic decreases as k grows.
-    log_lo = np.full(n_bits, -_LOGK_SPAN)
-    log_hi = np.full(n_bits, _LOGK_SPAN)
-    inside = index >= 0
-    xi, bi, wi = x[inside], index[inside], weights[inside]
-    den = np.bincount(bi, weights=wi, minlength=n_bits)
-    for _ in range(_BISECTION_STEPS):
-        mid = 0.5 * (log_lo + log_hi)
-        stat = np.bincount(
-            bi, weights=_statistic(_power(xi, 2.0 ** mid[bi], variant), variant) * wi,
-            minlength=n_bits,
-        )
-        with np.errstate(invalid="ignore", divide="ignore"):
-            stat = stat / den
-        too_high = stat > target  # need a larger k
-        log_lo = np.where(too_high, mid, log_lo)
-        log_hi = np.where(too_high, log_hi, mid)
-    # Take the end of the bracket that is on the safe side of the target.
-    k = np.where(bits == 1, 2.0**log_lo, 2.0**log_hi)
-    k = np.where(need, k, 1.0)
+    k = np.where(need, _exponents(x, index, weights, target, n_bits, variant,
+                                  safe_high=bits == 1), 1.0)
+    return _apply(rho, x, index, k, need, rmin, rmax, n_bits, variant), k
 
-    rho_marked = rho.copy()
+
+def _apply(rho, x, index, k, need, rmin, rmax, n_bits, variant) -> np.ndarray:
+    """The new norms: the in-bin map with exponent ``k`` on the bins in ``need`` (eq. 12)."""
+    rho_new = rho.copy()
     width = (rmax - rmin) / n_bits
-    moved = inside & need[np.maximum(index, 0)]
+    moved = (index >= 0) & need[np.maximum(index, 0)]
     xm = _power(x[moved], k[index[moved]], variant)
-    rho_marked[moved] = rmin + width * (index[moved] + xm)  # eq. 12
-    return rho_marked, k
+    rho_new[moved] = rmin + width * (index[moved] + xm)
+    return rho_new
+
+
+def flatten_bins(rho, n_bits: int, *, rho_range=None, weights=None, min_count: float = 5,
+                 variant: str = "mean") -> np.ndarray:
+    """A removal attack on eq. 11–13 (docs/SECURITY.md): every readable bin's statistic moved to
+    the decision level (½ for the mean variant) by the same in-bin map the embedder uses, with the
+    least change — what someone who knows the method and the bin layout, but not the key, does to
+    erase every bit at once. Returns the new norms."""
+    rho, (rmin, rmax), weights, index, x, _ = _prepare(rho, n_bits, rho_range, weights)
+    level = _levels(variant, 0.1)[0]
+    current = _weighted_bin_mean(_statistic(x, variant), index, weights, n_bits)
+    need = (effective_counts(index, weights, n_bits) >= min_count) & np.isfinite(current)
+    k = _exponents(x, index, weights, np.full(n_bits, level), n_bits, variant,
+                   safe_high=current < level)
+    return _apply(rho, x, index, np.where(need, k, 1.0), need, rmin, rmax, n_bits, variant)
 
 
 def read_bits(

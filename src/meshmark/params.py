@@ -19,6 +19,8 @@ DEFAULT_STRENGTH = {"salient": 0.2, "global": 0.2, "local": 0.1, "joint": 0.2}
 #: to all of it), so that one knob scales both and the default (0.2 → 0.1) keeps each part at the
 #: strength its own method uses.
 LOCAL_SHARE = 0.5
+#: The default distortion bound (Hausdorff distance / bounding-box diagonal), see ``max_distortion``.
+DEFAULT_MAX_DISTORTION = 0.002
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,11 @@ class Params:
         of 1). An earlier pair of runs that seemed to show a large gain mixed in the fix of the
         global carrier's hold. The default stays "smallest" because the published figures were
         measured with it.
+    max_distortion : the distortion bound, a fraction of the bounding-box diagonal: no vertex moves
+        further than this, so the Hausdorff distance between the original and the marked surface
+        (what Metro measures, the paper's distortion figure) never exceeds it — by construction, see
+        :func:`meshmark.embedding.clip_moves`; embedding fails (nothing written) when the payload
+        cannot be carried within it. None: no bound.
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.carriers.analysis_surface`); bins are read on V.
     """
@@ -124,6 +131,7 @@ class Params:
     local_separation: float = 1.2
     local_smoothing: float = 1.0
     local_order: str = "smallest"
+    max_distortion: float | None = DEFAULT_MAX_DISTORTION
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
@@ -151,6 +159,9 @@ class Params:
             raise MeshmarkError(f"local smoothing must be >= 0, not {self.local_smoothing}")
         if not self.local_separation >= 0:
             raise MeshmarkError(f"local separation must be >= 0, not {self.local_separation}")
+        if self.max_distortion is not None and not (0.0 < float(self.max_distortion) < 1.0):
+            raise MeshmarkError(f"max distortion must lie in (0, 1) of the diagonal, not "
+                                f"{self.max_distortion}")
         if self.n_regions is not None and self.n_regions < 1:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
 
@@ -159,6 +170,14 @@ class Params:
         """α of the local carriers: ``strength`` for method "local", ``LOCAL_SHARE × strength``
         for "joint" (whose ``strength`` is the global carrier's)."""
         return self.strength * (LOCAL_SHARE if self.method == "joint" else 1.0)
+
+    def move_limit(self, diagonal: float) -> float | None:
+        """The largest vertex displacement the embedding may make on a mesh of this bounding-box
+        diagonal (``max_distortion``, less 0.1 % so that rounding to float32 on writing keeps the
+        bound); None when unbounded."""
+        if self.max_distortion is None:
+            return None
+        return 0.999 * float(self.max_distortion) * diagonal
 
     @property
     def min_capacity(self) -> int:

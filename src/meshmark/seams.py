@@ -8,6 +8,10 @@ whose positions are exactly equal (bit for bit, as an exporter writes the copies
 works on the welded mesh, and gives every copy its welded vertex's new position: formerly
 coincident vertices stay coincident (zero gap), and nothing else about the file changes.
 
+Repeated faces (the same three vertices, in any order or orientation — CAD exports and careless
+merges write them) are dropped too: kept, they would count their area twice in every carrier's
+weights, and a clean-up that removes them would change what the detector reads.
+
 Exact equality, not a tolerance: a tolerance would also weld distinct vertices of a fine mesh, and
 exporters write seam copies from one value. Meshes without duplicates pass through untouched
 (same arrays, same order), so welding changes no result on them.
@@ -25,14 +29,16 @@ class Welded:
     """A welded mesh and the map back to the input's vertices.
 
     ``vertices`` (k, 3) and ``faces`` (m', 3) are the welded mesh (faces that collapse onto a
-    repeated vertex are dropped: they have no area); ``index`` (n,) gives each input vertex's
-    welded vertex, in first-appearance order; ``identity`` is True when nothing was welded.
+    repeated vertex are dropped: they have no area; so are repeated faces); ``index`` (n,) gives
+    each input vertex's welded vertex, in first-appearance order; ``identity`` is True when
+    nothing was welded or dropped (then the arrays are the input's).
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     index: np.ndarray
     identity: bool
+    n_duplicate_faces: int = 0
 
     @property
     def n_merged(self) -> int:
@@ -58,7 +64,10 @@ def weld(V, F) -> Welded:
     key = np.ascontiguousarray(V + 0.0).view(np.dtype((np.void, V.dtype.itemsize * 3))).ravel()
     _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     if first.size == V.shape[0]:
-        return Welded(V, F, np.arange(V.shape[0]), True)
+        keep = _first_faces(F)
+        if keep.all():
+            return Welded(V, F, np.arange(V.shape[0]), True)
+        return Welded(V, F[keep], np.arange(V.shape[0]), False, int((~keep).sum()))
     # renumber the unique vertices in order of first appearance (stable, readable results)
     order = np.argsort(first, kind="stable")
     rank = np.empty_like(order)
@@ -66,4 +75,18 @@ def weld(V, F) -> Welded:
     index = rank[inverse.ravel()]
     Fw = index[F]
     keep = (Fw[:, 0] != Fw[:, 1]) & (Fw[:, 1] != Fw[:, 2]) & (Fw[:, 0] != Fw[:, 2])
-    return Welded(V[first[order]], Fw[keep], index, False)
+    Fw = Fw[keep]
+    first_faces = _first_faces(Fw)
+    return Welded(V[first[order]], Fw[first_faces], index, False, int((~first_faces).sum()))
+
+
+def _first_faces(F) -> np.ndarray:
+    """Mask of the faces whose vertex set has not appeared in an earlier face."""
+    if F.shape[0] == 0:
+        return np.ones(0, bool)
+    S = np.ascontiguousarray(np.sort(F, axis=1))
+    _, first = np.unique(S.view(np.dtype((np.void, S.dtype.itemsize * 3))).ravel(),
+                         return_index=True)
+    keep = np.zeros(F.shape[0], bool)
+    keep[first] = True
+    return keep

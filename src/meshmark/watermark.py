@@ -81,10 +81,10 @@ from meshmark.detection import (
     same_carrier,
     search_for,
 )
-from meshmark.embedding import CarrierSpec, embed_local
+from meshmark.embedding import CarrierSpec, clip_moves, embed_local
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
-from meshmark.mesh import check_arrays
+from meshmark.mesh import check_arrays, surface_diagonal
 from meshmark.params import Params
 from meshmark.payload import key_schedule, scramble, threshold, to_hex, unscramble
 from meshmark.regions import (
@@ -225,6 +225,7 @@ class EmbedReport:
     max_displacement: float
     bbox_diagonal: float
     n_tried: int | None = None  # local / joint: carriers embedded (reported: those that read back)
+    max_distortion: float | None = None  # the bound (fraction of the diagonal) it was embedded under
 
     @property
     def n_regions(self) -> int:
@@ -247,6 +248,7 @@ class EmbedReport:
             "max_displacement": self.max_displacement,
             "max_displacement_relative": self.max_displacement / self.bbox_diagonal,
             "bbox_diagonal": self.bbox_diagonal,
+            "max_distortion": self.max_distortion,
             "n_tried": self.n_tried if self.n_tried is not None else self.n_regions,
             "regions": [r.__dict__.copy() for r in self.regions],
         }
@@ -303,12 +305,15 @@ def _embed_welded(V0, F, payload, key, params: Params, progress: Progress):
             f"mesh too small to hold {params.n_bits} bits: its largest region has {biggest} vertices, "
             f"a region needs at least {params.min_capacity} ({params.min_bin_count} per bin)"
         )
-    boost = _Boosts(radius=0.05 * float(np.linalg.norm(V0.max(0) - V0.min(0))), n_bits=params.n_bits)
+    diag = surface_diagonal(V0, F)
+    limit = params.move_limit(diag)
+    boost = _Boosts(radius=0.05 * diag, n_bits=params.n_bits)
     best = None  # (errors, passes, marked, found, readings): the pass to keep
     for passes in range(1, params.embed_passes + 1):
         if progress:
             progress(f"embedding (pass {passes})")
-        marked = _mark(V0, regions, bin_bits, params, boost)
+        # the distortion bound: clipped moves leave some bins short, which the next pass boosts
+        marked = clip_moves(_mark(V0, regions, bin_bits, params, boost), V0, limit)
         if progress:
             progress(f"verifying (pass {passes})")
         found = analyse(marked, F, params, progress=None)
@@ -352,14 +357,24 @@ def _embed_welded(V0, F, payload, key, params: Params, progress: Progress):
     if not detect_from(_extract_regions(marked, F, key, params), bits, params).detected:
         raise MeshmarkError(
             f"could not embed a {params.n_bits}-bit mark that blind detection finds on this mesh "
-            f"({params.method} method, best of {passes} passes); nothing written")
-    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
+            f"({params.method} method, best of {passes} passes{_within(params, marked, V0, limit)})"
+            "; nothing written")
     report = EmbedReport(
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
         passes=passes, regions=tuple(reports),
         max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
+        max_distortion=params.max_distortion,
     )
     return marked, report
+
+
+def _within(params: Params, marked, V0, limit) -> str:
+    """", within the distortion bound" when the bound was reached (the likely reason a mark
+    failed), with the flag that relaxes it; else ""."""
+    if limit is None or np.linalg.norm(marked - V0, axis=1).max() < 0.99 * limit:
+        return ""
+    return (f", within the distortion bound of {100 * params.max_distortion:g} % of the diagonal; "
+            "a larger --max-distortion may carry it")
 
 
 def _read_all(V, F, regions, params: Params) -> tuple[list[BinReading], tuple[Region, ...]]:
@@ -533,6 +548,8 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
         progress("finding local carriers")
     specs = _choose_local(geom, params)
     lo = params.local_band[0]
+    diag = surface_diagonal(V0, F)
+    limit = params.move_limit(diag)
     measure_global = _global_measure(F, params) if joint else None
     held = _whole_capacity(V0, F, params) if joint else 0.0
     if joint and held < params.min_capacity:
@@ -555,7 +572,7 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
                           gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                           geom0=geom, global_carrier=measure_global,
-                          global_strength=params.strength, progress=progress,
+                          global_strength=params.strength, progress=progress, max_move=limit,
                           **(_JOINT_STEPS if with_global else {}))
         marked = res.V
         if progress:
@@ -611,13 +628,13 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
         hint = "" if joint else "; try --method joint or global"
         raise MeshmarkError(
             f"could not mark {what} so that the blind extractor finds it ({len(specs)} local "
-            f"tried{', and the global one' if with_global else ''}); nothing written{hint}")
-    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
+            f"tried{', and the global one' if with_global else ''}"
+            f"{_within(params, marked, V0, limit)}); nothing written{hint}")
     report = EmbedReport(
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
         passes=res.steps, regions=tuple(reports),
         max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
-        n_tried=len(specs) + with_global,
+        n_tried=len(specs) + with_global, max_distortion=params.max_distortion,
     )
     return marked, report
 
