@@ -245,3 +245,25 @@ def test_a_bound_no_mark_fits_in_is_refused_saying_so():
     with pytest.raises(MeshmarkError, match="distortion bound of 0.001 %"):
         embed_arrays(V, F, np.random.default_rng(1).integers(0, 2, 64), key="b",
                      params=Params(max_distortion=1e-5))
+
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
+
+
+@pytest.mark.parametrize("name", ["spot_9511v", "fandisk"])
+def test_the_rms_budget_is_never_exceeded(name):
+    """``max_rms`` (``embed --max-rms``) on real meshes: the reached RMS surface distance is within
+    the budget as the embedder measures it, within sampling error (2 %) measured independently
+    with other samples, and the mark is found; the strength went down to get there."""
+    mesh = load_mesh(SHARED / f"{name}.ply")
+    V, F = mesh.vertices, mesh.faces
+    bits = np.random.default_rng(3).integers(0, 2, 64)
+    budget = 0.0002   # 0.02 % of the diagonal, about 40 % of the default's RMS
+    params = Params(max_rms=budget)
+    W, report = embed_arrays(V, F, bits, key="rms", params=params)
+    diag = float(np.linalg.norm(V.max(0) - V.min(0)))
+    assert report.rms_distance <= budget * report.bbox_diagonal
+    again = surface_distances(V, F, W, F, n_samples=200_000, seed=7).rms
+    assert again <= 1.02 * budget * diag
+    assert report.strength < Params().strength
+    assert detect_from(extract_arrays(W, F, key="rms", params=params), bits, params).detected

@@ -56,6 +56,8 @@ def _params(args, **extra):
         changes["n_regions"] = args.regions
     if hasattr(args, "max_distortion"):
         changes["max_distortion"] = args.max_distortion
+    if getattr(args, "max_rms", None) is not None:
+        changes["max_rms"] = args.max_rms
     changes.update(extra)
     return Params(**changes)
 
@@ -75,6 +77,16 @@ def _percent_or_none(text: str):
     if not (math.isfinite(value) and 0 < value < 100):
         raise argparse.ArgumentTypeError(f"must be a percentage in (0, 100) or none, not {text!r}")
     return value / 100
+
+
+def _percent(text: str) -> float:
+    """A percentage (``--max-rms``), "none" not allowed."""
+    import argparse
+
+    value = _percent_or_none(text)
+    if value is None:
+        raise argparse.ArgumentTypeError("must be a percentage in (0, 100)")
+    return value
 
 
 def _payload_bits(args, n_bits):
@@ -155,6 +167,9 @@ def _cmd_embed(args) -> int:
               f"({100 * report.max_displacement / report.bbox_diagonal:.3f} % of the diagonal"
               + ("" if report.max_distortion is None else
                  f", bound {100 * report.max_distortion:g} %")
+              + ("" if report.rms_distance is None else
+                 f"; RMS {100 * report.rms_distance / report.bbox_diagonal:.4f} %, budget "
+                 f"{100 * report.max_rms:g} %, strength {report.strength:.3g}")
               + f") -> {dst}", file=sys.stderr)
         if issued is not None:
             print(f"issued payload {issued.payload} to {issued.recipient!r} for asset "
@@ -221,6 +236,8 @@ def _cmd_batch(args) -> int:
                                 ("n_bits", args.bits)) if v is not None}
     if hasattr(args, "max_distortion"):
         params["max_distortion"] = args.max_distortion
+    if args.max_rms is not None:
+        params["max_rms"] = args.max_rms
     _params(args)   # the same checks as a single command, before any work
     if args.payload is not None:
         from meshmark.payload import parse_hex
@@ -663,6 +680,10 @@ def _add_distortion_option(p) -> None:
                         "so neither does the Hausdorff distance (default "
                         f"{100 * DEFAULT_MAX_DISTORTION:g}; none: no bound); exit 2 if the payload "
                         "cannot be carried within it")
+    p.add_argument("--max-rms", type=_percent, default=None, metavar="PERCENT",
+                   help="RMS distortion budget, percent of the diagonal (Metro's RMS surface "
+                        "distance): the strength is lowered until the mark fits it; exit 2 if "
+                        "it cannot (default: no budget)")
 
 
 def _add_mark_options(p, *, payload: bool) -> None:

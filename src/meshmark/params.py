@@ -102,6 +102,11 @@ class Params:
         (what Metro measures, the paper's distortion figure) never exceeds it — by construction, see
         :func:`meshmark.embedding.clip_moves`; embedding fails (nothing written) when the payload
         cannot be carried within it. None: no bound.
+    max_rms : an RMS distortion budget, a fraction of the bounding-box diagonal (Metro's RMS surface
+        distance between the original and the marked surface, both ways): the embedding lowers
+        ``strength`` until the measured RMS is within it (see
+        :func:`meshmark.watermark.embed_arrays`), and fails when the mark cannot be carried within
+        it. None: no budget (``strength`` as given).
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.carriers.analysis_surface`); bins are read on V.
     """
@@ -132,6 +137,7 @@ class Params:
     local_smoothing: float = 1.0
     local_order: str = "smallest"
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
+    max_rms: float | None = None
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
@@ -162,6 +168,8 @@ class Params:
         if self.max_distortion is not None and not (0.0 < float(self.max_distortion) < 1.0):
             raise MeshmarkError(f"max distortion must lie in (0, 1) of the diagonal, not "
                                 f"{self.max_distortion}")
+        if self.max_rms is not None and not (0.0 < float(self.max_rms) < 1.0):
+            raise MeshmarkError(f"RMS budget must lie in (0, 1) of the diagonal, not {self.max_rms}")
         if self.n_regions is not None and self.n_regions < 1:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
 

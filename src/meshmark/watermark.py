@@ -226,6 +226,8 @@ class EmbedReport:
     bbox_diagonal: float
     n_tried: int | None = None  # local / joint: carriers embedded (reported: those that read back)
     max_distortion: float | None = None  # the bound (fraction of the diagonal) it was embedded under
+    max_rms: float | None = None         # the RMS budget (fraction of the diagonal), if one was set
+    rms_distance: float | None = None    # Metro's RMS surface distance reached (with a budget)
 
     @property
     def n_regions(self) -> int:
@@ -249,6 +251,9 @@ class EmbedReport:
             "max_displacement_relative": self.max_displacement / self.bbox_diagonal,
             "bbox_diagonal": self.bbox_diagonal,
             "max_distortion": self.max_distortion,
+            "max_rms": self.max_rms,
+            "rms_distance_relative": (None if self.rms_distance is None
+                                      else self.rms_distance / self.bbox_diagonal),
             "n_tried": self.n_tried if self.n_tried is not None else self.n_regions,
             "regions": [r.__dict__.copy() for r in self.regions],
         }
@@ -281,6 +286,8 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
             f"a {params.n_bits}-bit payload cannot be detected at the false-positive rate "
             f"{params.false_positive_rate:g} even when every bit reads right: use at least "
             f"{MIN_DETECTABLE_BITS} bits")
+    if params.max_rms is not None:
+        return _embed_within_rms(V0, F, payload, key, params, progress)
     welded = weld(V0, F)
     if welded.faces.size == 0:
         raise MeshmarkError("mesh has zero surface area (its faces collapse when coincident "
@@ -291,6 +298,46 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
                         for r in report.regions)
         return welded.unweld(marked), replace(report, regions=regions)
     return _embed_welded(V0, F, payload, key, params, progress)
+
+
+#: ``max_rms``: at most this many embeddings, each at the strength the last one's RMS suggests,
+#: and none below MIN_STRENGTH (bins pushed by less than 1 % of their width do not survive reading)
+RMS_ATTEMPTS = 4
+MIN_STRENGTH = 0.01
+
+
+def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress):
+    """Embed within the RMS budget ``params.max_rms``: the RMS surface distance grows about in
+    proportion to the strength α (the power map's moves are), so each attempt that measures over
+    the budget is repeated at ``α × 0.97 × budget / RMS``; the first within it is kept. The budget
+    can only lower α (the default is already the largest the boosts allow). Fails, nothing
+    written, when the mark at the strength the budget allows is not found by blind detection."""
+    from meshmark.metrics import surface_distances
+
+    budget = params.max_rms * surface_diagonal(V0, F)
+    strength = float(params.strength)
+    for attempt in range(1, RMS_ATTEMPTS + 1):
+        if progress:
+            progress(f"embedding within the RMS budget (attempt {attempt}, strength {strength:.3g})")
+        p = params.replace(strength=strength, max_rms=None)
+        try:
+            W, report = embed_arrays(V0, F, payload, key=key, params=p, progress=progress)
+        except MeshmarkError as exc:
+            raise MeshmarkError(
+                f"the mark does not fit the RMS budget of {100 * params.max_rms:g} % of the "
+                f"diagonal: at strength {strength:.3g} {exc}") from None
+        rms = surface_distances(V0, F, W, F, n_samples=100_000).rms
+        if rms <= budget:
+            return W, replace(report, max_rms=params.max_rms, rms_distance=rms)
+        reached = (f"at strength {strength:.3g} the RMS is "
+                   f"{100 * rms / surface_diagonal(V0, F):.3g} %")
+        strength *= 0.97 * budget / rms
+        if strength < MIN_STRENGTH:
+            reached += f"; the budget would need strength {strength:.2g}, below {MIN_STRENGTH:g}"
+            break
+    raise MeshmarkError(
+        f"the mark does not fit the RMS budget of {100 * params.max_rms:g} % of the diagonal "
+        f"({reached}); nothing written")
 
 
 def _embed_welded(V0, F, payload, key, params: Params, progress: Progress):
