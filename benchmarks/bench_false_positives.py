@@ -15,44 +15,17 @@ verdict.
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from meshmark.detection import (
-    LocalReading,
-    detect_from,
-    local_extraction,
-    read_local,
-    search_for,
-)
-from meshmark.embedding import CarrierSpec
 from meshmark.mesh import load_mesh
 from meshmark.params import Params
-from meshmark.regions import analyse
-from meshmark.watermark import _global_params, _read_region, embed_arrays
+from meshmark.watermark import decide_readings as decide
+from meshmark.watermark import embed_arrays
+from meshmark.watermark import read_carriers as readings
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
-
-
-def readings(V, F, params: Params) -> list[LocalReading]:
-    """Every reading of method joint, in bin order (the global carrier first)."""
-    gp = _global_params(params)
-    (reg,) = analyse(V, F, gp)
-    r, reg = _read_region(V, reg, gp)
-    glob = LocalReading(CarrierSpec(reg.centre, reg.centre, float("inf")), int(reg.vertices.size), r)
-    found = read_local(V, F, params.n_bits, search_for(params.local_band),
-                       min_count=params.min_bin_count, variant=params.variant,
-                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
-                       smoothing=params.local_smoothing, min_capacity=params.min_capacity)
-    return [glob, *found]
-
-
-def decide(found, key, bits, params: Params):
-    ext = local_extraction(found, key, params)
-    regions = (replace(ext.regions[0], kind="global"), *ext.regions[1:])
-    return detect_from(replace(ext, regions=regions), bits, params)
 
 
 def main() -> None:

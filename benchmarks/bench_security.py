@@ -14,8 +14,9 @@ the default method marks a random 64-bit payload with the owner's key, then:
   blind and moves every bin to the decision level (:func:`meshmark.security.flatten`): the global
   carrier alone, then the local ones too; beside it, Gaussian noise of the same RMS displacement;
 * **key search** — ``--keys`` random keys tried on the marked mesh with the right payload, by the
-  detector's own decision over one key-independent reading of every carrier (as
-  benchmarks/bench_false_positives.py); the rate at which a random key detects.
+  detector's own decision over one key-independent reading of every carrier
+  (:func:`meshmark.watermark.read_carriers`, as benchmarks/bench_false_positives.py); the rate at
+  which a random key detects.
 
 Distortions are Metro's (:func:`meshmark.metrics.surface_distances`, 100k samples a side) relative to
 the original's diagonal. Prints each line and writes the Markdown tables to ``--out``.
@@ -26,23 +27,21 @@ from __future__ import annotations
 import argparse
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_false_positives import decide, readings  # noqa: E402 (one reading path for both)
-
-from meshmark.mesh import load_mesh  # noqa: E402
-from meshmark.metrics import surface_distances  # noqa: E402
-from meshmark.params import Params  # noqa: E402
-from meshmark.payload import to_hex  # noqa: E402
-from meshmark.registry import Issued  # noqa: E402
-from meshmark.security import average, flatten  # noqa: E402
-from meshmark.trace import trace  # noqa: E402
-from meshmark.watermark import detect_arrays, embed_arrays, extract_arrays  # noqa: E402
+from meshmark.mesh import load_mesh
+from meshmark.metrics import surface_distances
+from meshmark.params import Params
+from meshmark.payload import to_hex
+from meshmark.registry import Issued
+from meshmark.security import average, flatten
+from meshmark.trace import trace
+from meshmark.watermark import decide_readings as decide
+from meshmark.watermark import detect_arrays, embed_arrays, extract_arrays
+from meshmark.watermark import read_carriers as readings
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 DEFAULT = ("bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "fandisk", "casting")

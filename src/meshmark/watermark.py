@@ -72,6 +72,7 @@ from meshmark.carriers import Carrier, analysis_surface, geometry
 from meshmark.detection import (
     Detection,
     Extraction,
+    LocalReading,
     RegionBits,
     detect_from,
     local_extraction,
@@ -102,8 +103,9 @@ from meshmark.search import choose_carriers, find_pairs
 #: 2^-20 ≈ 9.5e-7 (every bit read right)
 MIN_DETECTABLE_BITS = 20
 
-__all__ = ["Detection", "EmbedReport", "Extraction", "Region", "analyse", "detect", "detect_arrays",
-           "detect_from", "embed", "embed_arrays", "extract", "extract_arrays", "local_extraction"]
+__all__ = ["Detection", "EmbedReport", "Extraction", "Region", "analyse", "decide_readings", "detect",
+           "detect_arrays", "detect_from", "embed", "embed_arrays", "extract", "extract_arrays",
+           "local_extraction", "read_carriers"]
 
 
 def _read_region(V, region: Region, params: Params) -> tuple[BinReading, Region]:
@@ -684,6 +686,32 @@ def _embed_local(V0, F, bits, bin_bits, key, params: Params, progress: Progress)
         n_tried=len(specs) + with_global, max_distortion=params.max_distortion,
     )
     return marked, report
+
+
+def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
+    """Every reading of method "joint" on (V, F) in bin order, key not applied: the global
+    carrier first (its centre and range synchronised as the detector does), then every local
+    carrier the blind search finds. The key only masks and permutes bits, so one call serves any
+    number of keys and payloads (:func:`decide_readings`) — the wrong-key and key-search
+    benchmarks, and an adversary's view of the mark (docs/SECURITY.md)."""
+    gp = _global_params(params)
+    (reg,) = analyse(V, F, gp)
+    r, reg = _read_region(V, reg, gp)
+    glob = LocalReading(CarrierSpec(reg.centre, reg.centre, float("inf")), int(reg.vertices.size),
+                        r)
+    found = read_local(V, F, params.n_bits, search_for(params.local_band),
+                       min_count=params.min_bin_count, variant=params.variant,
+                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
+                       smoothing=params.local_smoothing, min_capacity=params.min_capacity)
+    return [glob, *found]
+
+
+def decide_readings(found: list[LocalReading], key: str | None, payload,
+                    params: Params = Params()) -> Detection:
+    """The detector's decision on readings from :func:`read_carriers` under ``key``."""
+    ext = local_extraction(found, key, params)
+    regions = (replace(ext.regions[0], kind="global"), *ext.regions[1:])
+    return detect_from(replace(ext, regions=regions), payload_bits(payload, params), params)
 
 
 def _extract_global(V, F, key, params: Params) -> Extraction:
