@@ -267,3 +267,22 @@ def test_the_rms_budget_is_never_exceeded(name):
     assert again <= 1.02 * budget * diag
     assert report.strength < Params().strength
     assert detect_from(extract_arrays(W, F, key="rms", params=params), bits, params).detected
+
+
+def test_key_free_readings_decide_as_the_detector_does():
+    """read_carriers + decide_readings (one reading for any number of keys): the true key decides
+    exactly as detect_arrays does; a wrong key does not detect."""
+    from shapes import bumpy
+
+    from meshmark.watermark import decide_readings, detect_arrays, read_carriers
+
+    V, F = bumpy(4, seed=31)
+    bits = np.random.default_rng(31).integers(0, 2, 64)
+    W, _ = embed_arrays(V, F, bits, key="right")
+    found = read_carriers(W, F)
+    mine = decide_readings(found, "right", bits)
+    theirs = detect_arrays(W, F, bits, key="right")
+    assert mine.detected and theirs.detected
+    assert mine.max_correlation == pytest.approx(theirs.max_correlation)
+    assert mine.n_regions == theirs.n_regions
+    assert not decide_readings(found, "wrong", bits).detected
