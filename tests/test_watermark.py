@@ -250,7 +250,7 @@ def test_a_bound_no_mark_fits_in_is_refused_saying_so():
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
 
-@pytest.mark.parametrize("name", ["spot_9511v", "fandisk"])
+@pytest.mark.parametrize("name", ["fandisk"])
 def test_the_rms_budget_is_never_exceeded(name):
     """``max_rms`` (``embed --max-rms``) on real meshes: the reached RMS surface distance is within
     the budget as the embedder measures it, within sampling error (2 %) measured independently

@@ -69,7 +69,7 @@ class Geometry:
     area : (n,) lumped vertex area (eq. 2; 0 for unreferenced vertices)
     normal : (n, 3) unit area-weighted vertex normals (0 where undefined)
     diagonal : the surface's size, :func:`meshmark.mesh.surface_diagonal` (tiny parts left out)
-    grid : spatial hash of the vertices (see :func:`_build_grid`)
+    grid : spatial hash of the vertices (see :func:`build_grid`)
     vector_area : (n, 3) a third of the adjacent faces' vector areas ``½(b − a)×(c − a)``
     """
 
@@ -122,7 +122,7 @@ def geometry(V, F, *, cell: float | None = None) -> Geometry:
     diag = surface_diagonal(V, F, area=area)
     cell = 0.04 * diag if cell is None else float(cell)
     return Geometry(V=V, F=F, area=area, normal=normal, diagonal=diag,
-                    grid=_build_grid(V, area, cell), vector_area=vector_area)
+                    grid=build_grid(V, area, cell), vector_area=vector_area)
 
 
 def analysis_surface(V, F, smoothing: float = 1.0) -> np.ndarray:
@@ -172,7 +172,7 @@ def analysis_surface(V, F, smoothing: float = 1.0) -> np.ndarray:
 # --- spatial hash and ball sums (numba) ----------------------------------------------------------
 
 
-def _build_grid(V, area, cell):
+def build_grid(V, area, cell):
     """Sort the vertices of positive area into cubic cells of side ``cell``.
 
     Returns ``(lo, cell, dims, start, order)``: cell ``(i, j, k)`` holds the vertices

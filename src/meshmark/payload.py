@@ -143,7 +143,7 @@ def correlation(w, w_read) -> float:
     Zero variance: if either vector is constant, eq. 15 is 0/0 and the result is **0.0**, even when both
     are the same constant: a constant vector says nothing about which bits were embedded, so a detector
     must not reward it (an extractor that always read all ones would otherwise "detect" an all-ones
-    payload), and 0 is what a random guess scores. :func:`_null_tail` uses the same rule.
+    payload), and 0 is what a random guess scores. :func:`null_tail` uses the same rule.
     """
     a, b = check_bit_vectors(w, w_read, "correlation")
     da, db = a - a.mean(), b - b.mean()
@@ -163,7 +163,7 @@ def _fair_binomial(n: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
-def _null_tail(n1: int, n0: int) -> tuple[np.ndarray, np.ndarray]:
+def null_tail(n1: int, n0: int) -> tuple[np.ndarray, np.ndarray]:
     """Sorted attainable correlations and P(corr >= value) for random fair bits, payload with n1 ones
     and n0 zeros. Enumerates a ones read among the n1 and b among the n0 (independent binomials)."""
     a = np.arange(n1 + 1)[:, None]
@@ -187,7 +187,7 @@ def null_tail_probability(corr: float, n1: int, n0: int) -> float:
     """P(correlation >= corr) for independent fair bits against a payload with n1 ones, n0 zeros."""
     if n1 + n0 == 0:
         return 1.0
-    values, tail = _null_tail(int(n1), int(n0))
+    values, tail = null_tail(int(n1), int(n0))
     i = np.searchsorted(values, round(float(corr), 12) - 1e-12, side="left")
     return float(tail[i]) if i < tail.size else 0.0
 
@@ -204,6 +204,6 @@ def threshold(n1: int, n0: int, n_regions: int, false_positive_rate: float = 1e-
 
     Returns ``inf`` when no correlation is rare enough (too few bits read).
     """
-    values, tail = _null_tail(int(n1), int(n0))
+    values, tail = null_tail(int(n1), int(n0))
     ok = np.flatnonzero([familywise(p, n_regions) <= false_positive_rate for p in tail])
     return float(values[ok[0]]) if ok.size else float("inf")

@@ -132,9 +132,9 @@ def null_tail_svg(n1: int, n0: int, n_readings: int, rate: float, observed: floa
     chance P(C ≥ c) that fair random bits (an unmarked carrier) correlate at least c with a payload
     of n1 ones and n0 zeros, on a log scale; the level one reading must reach for the whole-mesh
     rate over ``n_readings`` (Šidák), the threshold τ and the observed best correlation."""
-    from meshmark.payload import _null_tail
+    from meshmark.payload import null_tail
 
-    values, tail = _null_tail(int(n1), int(n0))
+    values, tail = null_tail(int(n1), int(n0))
     level = -math.expm1(math.log1p(-rate) / max(n_readings, 1))
     floor = min(-20.0, math.floor(math.log10(max(float(tail[-1]), 1e-300))) - 1)
     left, right, top, bottom = 62, 16, 14, 44

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import Geometry, _build_grid, local_carrier, mean_shift, pair_fixed_point
+from meshmark.carriers import Geometry, build_grid, local_carrier, mean_shift, pair_fixed_point
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,7 @@ def proxy_geometry(geom: Geometry, h: float) -> Geometry:
     A = np.bincount(inv, weights=a)
     C = np.column_stack([np.bincount(inv, weights=a * P[:, k]) for k in range(3)]) / A[:, None]
     return Geometry(V=C, F=np.empty((0, 3), np.int64), area=A, normal=np.zeros_like(C),
-                    diagonal=geom.diagonal, grid=_build_grid(C, A, 2.0 * h))
+                    diagonal=geom.diagonal, grid=build_grid(C, A, 2.0 * h))
 
 
 def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
