@@ -7,9 +7,10 @@ import pytest
 from shapes import bumpy
 
 from meshmark.params import Params
+from meshmark.regional import read_region
 from meshmark.regions import analyse
 from meshmark.security import average, flatten
-from meshmark.watermark import _read_region, detect_arrays, embed_arrays
+from meshmark.watermark import detect_arrays, embed_arrays
 
 
 def test_flatten_brings_every_bin_of_the_global_carrier_to_the_level():
@@ -24,7 +25,7 @@ def test_flatten_brings_every_bin_of_the_global_carrier_to_the_level():
 
     def margins(X):
         (reg,) = analyse(X, F, params)
-        r, _ = _read_region(X, reg, params)
+        r, _ = read_region(X, reg, params)
         return np.abs(r.margin[~r.erased])
 
     assert np.median(margins(W)) > 0.5

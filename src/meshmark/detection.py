@@ -38,6 +38,10 @@ from meshmark.payload import (
 )
 from meshmark.search import LocalSearch, find_pairs
 
+#: the fewest payload bits a single carrier can be detected with at a false-positive rate of 1e-6:
+#: 2^-20 ≈ 9.5e-7 (every bit read right)
+MIN_DETECTABLE_BITS = 20
+
 
 def search_for(band: tuple[float, float]) -> LocalSearch:
     """The search that finds carriers chosen with radii in ``band`` × diagonal: a crop shrinks the

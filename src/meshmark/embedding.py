@@ -308,3 +308,67 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
         return LocalEmbedding(V=V0.copy(), specs=(), dropped=len(specs), steps=total_steps,
                               geom=geom0)
     return result
+
+
+# --- what an embedding reports (every method) -------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RegionReport:
+    id: int
+    seed_vertex: int
+    n_vertices: int
+    marked: bool
+    bits_read_back: int       # bins of the final marked mesh that read their embedded bit
+    erasures: int             # bins too sparse to carry a bit (neither read nor counted as errors)
+    errors: int               # bins read, but not as embedded
+    kind: str = "region"      # "region" (salient / global methods), "global" or "local" (joint)
+    centre: tuple | None = None   # local carriers: the mean-shift centre and radius
+    radius: float | None = None
+
+
+@dataclass(frozen=True)
+class EmbedReport:
+    """What embedding did, and what the marked mesh reads back (the extractor run on it)."""
+
+    method: str
+    n_bits: int
+    strength: float
+    payload: str              # hex
+    passes: int
+    regions: tuple[RegionReport, ...]
+    max_displacement: float
+    bbox_diagonal: float
+    n_tried: int | None = None  # local / joint: carriers embedded (reported: those that read back)
+    max_distortion: float | None = None  # the bound (fraction of the diagonal) it was embedded under
+    max_rms: float | None = None         # the RMS budget (fraction of the diagonal), if one was set
+    rms_distance: float | None = None    # Metro's RMS surface distance reached (with a budget)
+
+    @property
+    def n_regions(self) -> int:
+        return len(self.regions)
+
+    @property
+    def n_marked_regions(self) -> int:
+        return sum(r.marked for r in self.regions)
+
+    @property
+    def all_bits_read_back(self) -> bool:
+        return all(r.errors == 0 for r in self.regions if r.marked)
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method, "n_bits": self.n_bits, "strength": self.strength,
+            "payload": self.payload, "passes": self.passes, "n_regions": self.n_regions,
+            "n_marked_regions": self.n_marked_regions,
+            "all_bits_read_back": self.all_bits_read_back,
+            "max_displacement": self.max_displacement,
+            "max_displacement_relative": self.max_displacement / self.bbox_diagonal,
+            "bbox_diagonal": self.bbox_diagonal,
+            "max_distortion": self.max_distortion,
+            "max_rms": self.max_rms,
+            "rms_distance_relative": (None if self.rms_distance is None
+                                      else self.rms_distance / self.bbox_diagonal),
+            "n_tried": self.n_tried if self.n_tried is not None else self.n_regions,
+            "regions": [r.__dict__.copy() for r in self.regions],
+        }

@@ -1,0 +1,252 @@
+"""The default method ``"joint"`` (and ``"local"``): local carriers, with Cho's global carrier,
+chosen, embedded jointly and verified by the blind extractor.
+
+Local carriers (:mod:`meshmark.carriers`, found by :mod:`meshmark.search`) survive crops; Cho's
+whole-mesh carrier (read exactly as method ``"global"`` reads it, :mod:`meshmark.regional`) keeps
+the robustness to attacks on the whole surface. :func:`embed_carriers` chooses the carriers, embeds
+them in one joint solve (:func:`meshmark.embedding.embed_local`: the global carrier first, then held
+while the local ones are pushed) and reports only the carriers the blind extractor finds on the
+marked mesh, reads without a wrong bin and detects alone. :func:`extract_carriers` reads every
+carrier the blind search finds; :func:`read_carriers` is the same reading without the key, for any
+number of keys and payloads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from meshmark.carriers import Carrier, analysis_surface, geometry
+from meshmark.detection import (
+    MIN_DETECTABLE_BITS,
+    Detection,
+    Extraction,
+    LocalReading,
+    detect_from,
+    local_extraction,
+    merge_extractions,
+    payload_bits,
+    read_local,
+    same_carrier,
+    search_for,
+)
+from meshmark.embedding import CarrierSpec, EmbedReport, RegionReport, embed_local
+from meshmark.errors import MeshmarkError
+from meshmark.mesh import surface_diagonal
+from meshmark.params import Params
+from meshmark.payload import to_hex
+from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
+from meshmark.regions import Progress
+from meshmark.search import choose_carriers, find_pairs
+
+
+def global_params(params: Params) -> Params:
+    """The parameters of the global carrier inside method "joint": Cho's, at ``params.strength``."""
+    return params.replace(method="global", strength=params.strength)
+
+
+def too_small(params: Params, held: float) -> str:
+    """The error of a mesh too small for the payload, naming the size that works."""
+    fit = int(held // params.min_bin_count) // 4 * 4     # a hex payload takes multiples of 4 bits
+    hint = (f"; {fit} bits would fit in one whole-mesh carrier (--bits {fit} --method global), with "
+            "little margin against attacks" if fit >= MIN_DETECTABLE_BITS else
+            f"; a mark needs at least {MIN_DETECTABLE_BITS} bits to be detectable at the "
+            f"false-positive rate, i.e. {MIN_DETECTABLE_BITS * params.min_bin_count} effective "
+            "vertices (a denser or larger mesh)")
+    has = (f"{int(held)} effective vertices (area-weighted)" if held > 0 else
+           "no spread of vertex distances from its centre to write into")
+    return (f"mesh too small to hold {params.n_bits} bits: it has {has}, a carrier needs at least "
+            f"{params.min_capacity} effective vertices "
+            f"({params.min_bin_count} per bin){hint}")
+
+
+def _global_measure(F, params: Params):
+    """``V -> Carrier``: Cho's whole-mesh carrier exactly as method "global" measures it (its
+    region, area weights, centroid and tail-mean range, :func:`meshmark.regions.analyse`)."""
+    gp = global_params(params)
+
+    def measure(V):
+        (reg,) = analyse(V, F, gp)
+        return Carrier(kind="global", vertices=reg.vertices, weights=reg.weights,
+                       movable=np.ones(reg.vertices.size, bool), origin=reg.centre,
+                       rho_range=reg.rho_range, centre=reg.centre)
+
+    return measure
+
+
+#: Method "joint"'s joint steps. Once the global carrier reads with margin, the local carriers'
+#: demands on a vertex are nearly parallel to the global one's where a carrier's origin lies
+#: towards the centroid; meeting both exactly (ε = 0.02) turns them into tangential moves
+#: (measured, HD / diagonal: elephant_12471v 0.39 %, fandisk 0.49 %); a compromise (ε = 0.2)
+#: gives 0.28 % on both, and the local carriers then need more steps to converge.
+_JOINT_STEPS = {"eps": 0.2, "max_steps": 24}
+
+
+def _choose_local(geom, params: Params) -> list[CarrierSpec]:
+    """The local carriers to mark: stable pair fixed points of the band, separated, each holding
+    the payload with a margin. Small meshes get fewer, larger carriers before they fail: when no
+    carrier of the band holds the payload, the larger radii the extractor searches anyway (up to
+    1.7 × the band's top) are tried — an uncut suspect still has them; a cut one, less often."""
+    search = search_for(params.local_band)
+    c, p, R = find_pairs(geom, search)
+    lo, hi = params.local_band
+    for band in ((lo, hi), (hi, search.radius_max / 1.05)):
+        # a margin over what the extractor requires: the capacity moves with the mark
+        sel = choose_carriers(geom, c, p, R, search, radius_band=band,
+                              separation=params.local_separation, order=params.local_order,
+                              min_capacity=1.1 * params.min_capacity, min_search_stability=1.0)
+        specs = [CarrierSpec(c[i], p[i], float(R[i])) for i in sel]
+        if specs:
+            return specs
+    return []
+
+
+def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progress):
+    """Choose local carriers, embed them (with Cho's global carrier for method "joint") jointly,
+    and verify with the blind extractor itself: a carrier is reported marked only when the
+    extractor finds it on the marked mesh, reads no bin wrong, and detects the payload in it
+    alone (the correction over all readings included)."""
+    joint = params.method == "joint"
+    geom = geometry(analysis_surface(V0, F, params.local_smoothing), F)
+    search = search_for(params.local_band)
+    if progress:
+        progress("finding local carriers")
+    specs = _choose_local(geom, params)
+    lo = params.local_band[0]
+    diag = surface_diagonal(V0, F)
+    limit = params.move_limit(diag)
+    measure_global = _global_measure(F, params) if joint else None
+    held = whole_capacity(V0, F, params) if joint else 0.0
+    if joint and held < params.min_capacity:
+        measure_global = None  # too small for the global carrier: the local ones alone, if any
+        if not specs:
+            raise MeshmarkError(too_small(params, held))
+    with_global = measure_global is not None
+    if not specs and not with_global:
+        raise MeshmarkError(
+            f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
+            f"stable carrier of radius {lo:g}-{search.radius_max / 1.05:.3g} x the diagonal holds "
+            f"{params.min_capacity} vertices ({params.min_bin_count} per bin); try --method global")
+    if progress:
+        progress(f"embedding {len(specs)} local carriers"
+                 + (" and the global one" if with_global else ""))
+
+    def attempt(chosen):
+        res = embed_local(V0, F, bin_bits, chosen, strength=params.carrier_strength,
+                          min_count=params.min_bin_count, variant=params.variant,
+                          gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
+                          range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
+                          geom0=geom, global_carrier=measure_global,
+                          global_strength=params.strength, progress=progress, max_move=limit,
+                          **(_JOINT_STEPS if with_global else {}))
+        marked = res.V
+        if progress:
+            progress("verifying with the blind extractor")
+        found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
+                           variant=params.variant, strength=params.carrier_strength,
+                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
+                           min_capacity=params.min_capacity, geom=res.geom)
+        ext = local_extraction(found, key, params)
+        glob = extract_global(marked, F, key, params) if with_global else None
+        if glob is not None:
+            ext = merge_extractions(params.method, glob, ext)
+        det = detect_from(ext, bits, params)
+        reports = []
+        global_found = glob is not None and det.regions[0].detected
+        if glob is not None:
+            g = glob.regions[0]  # payload order, key undone
+            if not (~g.erased & (g.bits != bits)).any() and det.regions[0].detected:
+                reports.append(RegionReport(
+                    id=0, seed_vertex=-1, n_vertices=g.n_vertices, marked=True,
+                    bits_read_back=int((~g.erased).sum()), erasures=g.erasures, errors=0,
+                    kind="global"))
+        offset = 0 if glob is None else len(glob.regions)
+        tol = 1e-6 * geom.diagonal
+        for spec in res.specs:
+            j = next((j for j, f in enumerate(found) if same_carrier(f.spec, spec, tol)), None)
+            if j is None:
+                continue  # the blind search does not find it: not reported
+            r = found[j].reading
+            errors = int((~r.erased & (r.bits != bin_bits)).sum())
+            if errors or not det.regions[offset + j].detected:
+                continue
+            reports.append(RegionReport(
+                id=len(reports), seed_vertex=-1, n_vertices=found[j].n_vertices, marked=True,
+                bits_read_back=int((~r.erased & (r.bits == bin_bits)).sum()), erasures=r.n_erasures,
+                errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
+                radius=float(found[j].spec.radius)))
+        return res, marked, reports, global_found
+
+    res, marked, reports, global_found = attempt(specs)
+    if with_global and specs and not global_found:
+        # The local carriers took the global carrier's bins (on a small mesh they cover much of
+        # it: a 2.6k-vertex sphere, two carriers of a quarter of it each). The global carrier is
+        # what every whole-surface attack relies on, so it is marked alone instead, when that
+        # works. A global carrier that is detected but reads a bin wrong (casting: 0.97, beside
+        # three local carriers at 1.00) is not reported, and does not trigger this: falling back
+        # there dropped casting's three crop carriers for one wrong global bin.
+        alone = attempt([])
+        if any(r.kind == "global" for r in alone[2]):
+            res, marked, reports, _ = alone
+    if not reports:
+        what = "any carrier" if with_global else "any local carrier"
+        hint = "" if joint else "; try --method joint or global"
+        raise MeshmarkError(
+            f"could not mark {what} so that the blind extractor finds it ({len(specs)} local "
+            f"tried{', and the global one' if with_global else ''}"
+            f"{bound_note(params, marked, V0, limit)}); nothing written{hint}")
+    report = EmbedReport(
+        method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
+        passes=res.steps, regions=tuple(reports),
+        max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
+        n_tried=len(specs) + with_global, max_distortion=params.max_distortion,
+    )
+    return marked, report
+
+
+def extract_global(V, F, key, params: Params) -> Extraction:
+    """The global carrier's reading inside method "joint" (method "global"'s extraction)."""
+    ext = extract_regions(V, F, key, global_params(params))
+    return replace(ext, regions=tuple(replace(r, kind="global") for r in ext.regions))
+
+
+def extract_carriers(V, F, key, params: Params, progress: Progress) -> Extraction:
+    if progress:
+        progress("finding local carriers")
+    found = read_local(V, F, params.n_bits, search_for(params.local_band),
+                       min_count=params.min_bin_count, variant=params.variant,
+                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
+                       smoothing=params.local_smoothing, min_capacity=params.min_capacity)
+    ext = local_extraction(found, key, params)
+    if params.method == "joint":
+        if progress:
+            progress("reading the global carrier")
+        ext = merge_extractions(params.method, extract_global(V, F, key, params), ext)
+    return ext
+
+
+def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
+    """Every reading of method "joint" on (V, F) in bin order, key not applied: the global
+    carrier first (its centre and range synchronised as the detector does), then every local
+    carrier the blind search finds. The key only masks and permutes bits, so one call serves any
+    number of keys and payloads (:func:`decide_readings`) — the wrong-key and key-search
+    benchmarks, and an adversary's view of the mark (docs/SECURITY.md)."""
+    gp = global_params(params)
+    (reg,) = analyse(V, F, gp)
+    r, reg = read_region(V, reg, gp)
+    glob = LocalReading(CarrierSpec(reg.centre, reg.centre, float("inf")), int(reg.vertices.size),
+                        r)
+    found = read_local(V, F, params.n_bits, search_for(params.local_band),
+                       min_count=params.min_bin_count, variant=params.variant,
+                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
+                       smoothing=params.local_smoothing, min_capacity=params.min_capacity)
+    return [glob, *found]
+
+
+def decide_readings(found: list[LocalReading], key: str | None, payload,
+                    params: Params = Params()) -> Detection:
+    """The detector's decision on readings from :func:`read_carriers` under ``key``."""
+    ext = local_extraction(found, key, params)
+    regions = (replace(ext.regions[0], kind="global"), *ext.regions[1:])
+    return detect_from(replace(ext, regions=regions), payload_bits(payload, params), params)
