@@ -1,0 +1,7 @@
+"""``python -m meshmark.cli``."""
+
+import sys
+
+from meshmark.cli import main
+
+sys.exit(main())
