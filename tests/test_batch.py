@@ -107,3 +107,21 @@ def test_tasks_can_share_the_cores_instead_of_fighting_for_them():
     assert numba.get_num_threads() == before
     with _thread_limit(None):                      # no limit: nothing touched
         assert numba.get_num_threads() == before
+
+
+def test_batch_embed_passes_the_distortion_bound_to_every_task(tmp_path, capsys):
+    """``batch embed --max-distortion`` marks every file within the bound (as ``embed`` does)."""
+    src = tmp_path / "in"
+    src.mkdir()
+    V, F = demo_mesh(subdivisions=4)
+    for i in range(2):
+        save_mesh(mesh_from_arrays(V * (1 + i), F), src / f"a{i}.ply")
+    out = tmp_path / "out"
+    assert main(["batch", "embed", str(src), "--out", str(out), "--payload", "0123456789abcdef",
+                 "--method", "global", "--max-distortion", "0.05", "--quiet"]) == 0
+    for i in range(2):
+        W = load_mesh(out / f"a{i}.ply").vertices
+        original = V * (1 + i)
+        diag = np.linalg.norm(original.max(0) - original.min(0))
+        # unbounded, this payload moves a vertex by 0.09 % of the diagonal
+        assert 0 < np.linalg.norm(W - original, axis=1).max() <= 0.0005 * diag * (1 + 1e-6)
