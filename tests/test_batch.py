@@ -125,3 +125,13 @@ def test_batch_embed_passes_the_distortion_bound_to_every_task(tmp_path, capsys)
         diag = np.linalg.norm(original.max(0) - original.min(0))
         # unbounded, this payload moves a vertex by 0.09 % of the diagonal
         assert 0 < np.linalg.norm(W - original, axis=1).max() <= 0.0005 * diag * (1 + 1e-6)
+
+
+def test_task_threads_share_the_cores_locally_and_take_one_on_a_cluster():
+    from meshmark.cli.catalogue import task_threads
+
+    assert task_threads(None, 1, None, 8) is None          # one process: the whole machine
+    assert task_threads(None, 2, None, 8) == 4             # local workers share the cores
+    assert task_threads(None, 16, None, 8) == 1
+    assert task_threads(None, 1, "tcp://h:8786", 8) == 1   # a Dask worker runs a task per thread
+    assert task_threads(3, 2, "tcp://h:8786", 8) == 3      # as given

@@ -104,7 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bits", type=int, default=None)
     p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
     p.add_argument("--threads", type=int, default=None, metavar="T",
-                   help="threads per task (default: the cores shared among --workers)")
+                   help="threads per task (default: the cores shared among --workers; 1 on a "
+                        "--scheduler cluster, whose workers run a task per thread)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on a Dask cluster, e.g. tcp://host:8786 (needs dask[distributed])")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")

@@ -56,6 +56,19 @@ def _cmd_trace(args) -> int:
     return 0 if result.identified else 1
 
 
+def task_threads(threads: int | None, workers: int, scheduler, cores: int) -> int | None:
+    """Threads each batch task may use: as given; else the cores shared among local ``workers``
+    (two workers so limited ran 1.65× one process on 2 cores, docs/bench/batch.txt; unlimited,
+    they fought for both cores); else 1 on a
+    Dask cluster, whose workers run one task per thread (``nthreads`` = their cores), so more
+    would oversubscribe them the same way; else no limit (one process has the machine)."""
+    if threads is not None:
+        return threads
+    if scheduler is not None:
+        return 1
+    return max(1, cores // workers) if workers > 1 else None
+
+
 def _cmd_batch(args) -> int:
     from meshmark.batch import Options, read_tasks, run_batch
 
@@ -75,9 +88,7 @@ def _cmd_batch(args) -> int:
     tasks = read_tasks(args.source, args.action, args.out)
     if args.threads is not None and args.threads < 1:
         raise MeshmarkError(f"--threads must be at least 1, not {args.threads}")
-    threads = args.threads
-    if threads is None and args.scheduler is None and args.workers > 1:
-        threads = max(1, (os.cpu_count() or 1) // args.workers)   # share the cores, don't fight
+    threads = task_threads(args.threads, args.workers, args.scheduler, os.cpu_count() or 1)
     options = Options(key=args.key, payload=args.payload, recipient=args.recipient,
                       registry=args.registry, params=params, min_distance=args.min_distance,
                       threads=threads)
