@@ -94,8 +94,14 @@ def run_mesh(name: str, n_keys: int, seed: int) -> dict:
         ext = extract_arrays(A, F, key=OWNER)
         tr = trace(ext, issued)
         found = [i + 1 for i in range(3) if detect_arrays(A, F, pays[i], key=OWNER).detected]
-        named = tr.best.issued.id if tr.identified else None
-        out["average"].append((group, found, named, tr.best.correlation, *_dist(V, F, A)))
+        if tr.identified:
+            named = (tr.best.issued.id,)
+        elif tr.collusion is not None and tr.collusion.detected:
+            named = (tr.collusion.first.id, tr.collusion.second.id)   # the pair test
+        else:
+            named = ()
+        pair_p = tr.collusion.false_positive_probability if tr.collusion else 1.0
+        out["average"].append((group, found, named, tr.best.correlation, *_dist(V, F, A), pair_p))
 
     # removal by flattening, and noise of the same size
     G = flatten(W, F, params=Params(method="global"))
@@ -130,8 +136,8 @@ def summary(results) -> list[str]:
     over = [r["over"] for r in results if not isinstance(r["over"], str)]
     avg2 = [r["average"][0] for r in results]
     avg3 = [r["average"][1] for r in results]
-    named_ok = sum(a[2] is not None and a[2] - 1 in a[0] for a in avg2 + avg3)
-    named_bad = sum(a[2] is not None and a[2] - 1 not in a[0] for a in avg2 + avg3)
+    named_ok = sum(bool(a[2]) and all(i - 1 in a[0] for i in a[2]) for a in avg2 + avg3)
+    named_bad = sum(any(i - 1 not in a[0] for i in a[2]) for a in avg2 + avg3)
     fg = [r["flatten_global"] for r in results]
     fa = [r["flatten_all"] for r in results]
     ns = [r["noise_same"] for r in results]
@@ -149,10 +155,11 @@ def summary(results) -> list[str]:
         f" {sum(o[6] for o in over)}. Both marks use the same key-independent carriers and bins,"
         " so the second one overwrites the first wherever their bits differ.",
         f"* **Averaging** (collusion): some issued payload is detected in {sum(bool(a[1]) for a in avg2)}"
-        f" of {n} means of two copies and {sum(bool(a[1]) for a in avg3)} of {n} means of three;"
-        f" tracing names a colluder {named_ok} times and an innocent decoy {named_bad} times"
-        f" (of {2 * n}). Where two payloads differ, the mean bin sits near the decision level,"
-        " so each colluder's correlation falls towards the half of the bits they share.",
+        f" of {n} means of two copies and {sum(bool(a[1]) for a in avg3)} of {n} means of three:"
+        " where two payloads differ, the mean bin sits near the decision level, so each"
+        " colluder's correlation falls towards the half of the bits they share. Tracing's pair"
+        " test (the bits two payloads share, read alone; :func:`meshmark.trace.collusion`) names"
+        f" colluders only {named_ok} times and anyone innocent {named_bad} times (of {2 * n}).",
         f"* **Flattening** (knows the method, not the key): flattening Cho's global carrier alone"
         f" leaves the mark detected on {sum(a[0] for a in fg)} of {n} meshes, at a distortion from"
         f" the marked mesh of HD {rng([a[4] for a in fg])} (the mark itself: {rng(mark_hd)});"
@@ -194,14 +201,16 @@ def markdown(results, args, header) -> str:
             L.append(f"| {r['mesh']} | {m} | {_yes(o[0])} | {o[1]:.2f} | {o[2]} | {o[4]:.3f} /"
                      f" {o[5]:.4f} | {_yes(o[6])} |")
     L += ["", "## Averaging differently marked copies (collusion)", "",
-          "| mesh | copies averaged | payloads detected | tracing names | its corr. | HD / RMS |",
-          "|---|---|---|---|---|---|"]
+          "| mesh | copies averaged | payloads detected | tracing names | best single corr. |"
+          " best pair's false-positive p | HD / RMS |",
+          "|---|---|---|---|---|---|---|"]
     for r in results:
-        for group, found, named, corr, hd, rms in r["average"]:
+        for group, found, named, corr, hd, rms, pair_p in r["average"]:
+            who = ("nobody" if not named else "recipient " + str(named[0]) if len(named) == 1
+                   else f"colluders {named[0]} and {named[1]}")
             L.append(f"| {r['mesh']} | {', '.join(str(i + 1) for i in group)} |"
-                     f" {', '.join(map(str, found)) or 'none'} |"
-                     f" {'recipient ' + str(named) if named else 'nobody'} | {corr:.2f} |"
-                     f" {hd:.3f} / {rms:.4f} |")
+                     f" {', '.join(map(str, found)) or 'none'} | {who} | {corr:.2f} |"
+                     f" {pair_p:.2g} | {hd:.3f} / {rms:.4f} |")
     L += ["", "## Removal by someone who knows the method but not the key", "",
           "| mesh | attack | mark detected | best corr. | HD / RMS from the marked | HD from the"
           " original |", "|---|---|---|---|---|---|"]

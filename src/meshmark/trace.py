@@ -9,11 +9,22 @@ probability is corrected once more for M; a recipient is identified when the bes
 corrected probability is at most the false-positive rate (1e-6 by default). Issued payloads are at
 least a quarter of their bits apart (:mod:`meshmark.registry`), so a copy read without error
 correlates 1 with its own payload and at most ½ with any other.
+
+**Collusion** (:func:`collusion`): the mean of two or three recipients' copies reads, in each bin,
+the bit their payloads share and about ½ where they differ, so no single payload is detected
+(docs/SECURITY.md). For every pair of issued payloads, the bits where the two agree are read alone:
+for the colluding pair they read as marked, for any other pair about half of them do. Under the
+null (fair random bits: an unmarked mesh, a wrong key) the agreement on those n bits is exactly
+Binomial(n, ½); the best reading's tail is corrected for the readings and for every pair of the
+registry. Tried only when no single recipient is identified.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
 
 from meshmark.detection import Extraction, detect_from
 from meshmark.params import Params
@@ -38,10 +49,30 @@ class Candidate:
 
 
 @dataclass(frozen=True)
+class Collusion:
+    """The pair of issued payloads whose common bits the suspect reads best (:func:`collusion`)."""
+
+    first: Issued
+    second: Issued
+    n_common: int        # bits where the two payloads agree, read (not erased) in the best reading
+    agreement: int       # of those, read as both payloads say
+    false_positive_probability: float   # corrected for the readings and every registered pair
+    detected: bool
+
+    def to_dict(self) -> dict:
+        return {"recipients": [self.first.recipient, self.second.recipient],
+                "mark_ids": [self.first.id, self.second.id], "n_common_bits": self.n_common,
+                "agreement": self.agreement,
+                "false_positive_probability": self.false_positive_probability,
+                "detected": self.detected}
+
+
+@dataclass(frozen=True)
 class Trace:
     identified: bool
     candidates: tuple[Candidate, ...]   # best first
     n_registered: int
+    collusion: Collusion | None = None  # tried when no single recipient is identified
 
     @property
     def best(self) -> Candidate | None:
@@ -60,7 +91,41 @@ class Trace:
             "n_registered": self.n_registered,
             "also_detected": [c.issued.recipient for c in self.candidates[1:] if c.detected],
             "candidates": [c.to_dict() for c in self.candidates[:top]],
+            "colluders": self.collusion.to_dict() if self.collusion else None,
         }
+
+
+def _binomial_tail(k: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """P(X ≥ k) for X ~ Binomial(n, ½), elementwise (1 where n = 0)."""
+    from scipy.stats import binom
+
+    return np.where(n > 0, binom.sf(k - 1, np.maximum(n, 1), 0.5), 1.0)
+
+
+def collusion(extraction: Extraction, issued: list[Issued], params: Params = Params(), *,
+              n_registered: int | None = None) -> Collusion | None:
+    """The best-supported pair of ``issued`` payloads combined in the suspect (module doc), or None
+    with fewer than two. ``n_registered``: the registry's size, for the correction over all its
+    pairs (default ``len(issued)``)."""
+    if len(issued) < 2 or not extraction.regions:
+        return None
+    m = len(issued) if n_registered is None else int(n_registered)
+    n_pairs = max(m * (m - 1) // 2, 1)
+    bits = [parse_hex(row.payload, params.n_bits) for row in issued]
+    read = np.array([r.bits for r in extraction.regions])
+    live = ~np.array([r.erased for r in extraction.regions])
+    best = None
+    for i, j in combinations(range(len(issued)), 2):
+        ok = (bits[i] == bits[j])[None, :] & live
+        n = ok.sum(axis=1)
+        k = ((read == bits[i][None, :]) & ok).sum(axis=1)
+        p = _binomial_tail(k, n)
+        r = int(np.argmin(p))
+        fpp = familywise(familywise(float(p[r]), len(extraction.regions)), n_pairs)
+        if best is None or fpp < best[0]:
+            best = (fpp, i, j, int(n[r]), int(k[r]))
+    fpp, i, j, n, k = best
+    return Collusion(issued[i], issued[j], n, k, fpp, fpp <= params.false_positive_rate)
 
 
 def trace(extraction: Extraction, issued: list[Issued], params: Params = Params(), *,
@@ -80,7 +145,9 @@ def trace(extraction: Extraction, issued: list[Issued], params: Params = Params(
         out.append(Candidate(row, det.max_correlation, det.n_detected_regions, fpp,
                              fpp <= params.false_positive_rate and det.detected))
     out.sort(key=_rank)
-    return Trace(identified=bool(out and out[0].detected), candidates=tuple(out), n_registered=m)
+    identified = bool(out and out[0].detected)
+    pair = None if identified else collusion(extraction, issued, params, n_registered=m)
+    return Trace(identified=identified, candidates=tuple(out), n_registered=m, collusion=pair)
 
 
 def _rank(c: Candidate):
@@ -97,12 +164,18 @@ def trace_suspect(V, F, issued: list[Issued], *, key: str | None, progress=None
     groups: dict[tuple[str, int], list[Issued]] = {}
     for row in issued:
         groups.setdefault((row.method, row.n_bits), []).append(row)
-    found, extractions = [], {}
+    found, pairs, extractions = [], [], {}
     for (method, n_bits), group in groups.items():
         params = Params(method=method, n_bits=n_bits)
         ext = extract_arrays(V, F, key=key, params=params, progress=progress)
         extractions[(method, n_bits)] = (ext, params)
-        found.extend(trace(ext, group, params, n_registered=len(issued)).candidates)
+        t = trace(ext, group, params, n_registered=len(issued))
+        found.extend(t.candidates)
+        if t.collusion is not None:
+            pairs.append(t.collusion)
     found.sort(key=_rank)
-    return (Trace(identified=bool(found and found[0].detected), candidates=tuple(found),
-                  n_registered=len(issued)), extractions)
+    identified = bool(found and found[0].detected)
+    pair = None if identified or not pairs else min(
+        pairs, key=lambda c: c.false_positive_probability)
+    return (Trace(identified=identified, candidates=tuple(found), n_registered=len(issued),
+                  collusion=pair), extractions)

@@ -49,11 +49,18 @@ def _cmd_trace(args) -> int:
             also = [c.issued.recipient for c in result.candidates[1:] if c.detected]
             if also:
                 print(f"also detected (several copies combined?): {', '.join(map(repr, also))}")
+        elif result.collusion is not None and result.collusion.detected:
+            c = result.collusion
+            print(f"COLLUSION: no single recipient, but the copies of {c.first.recipient!r} and "
+                  f"{c.second.recipient!r} were combined: {c.agreement} of the {c.n_common} bits "
+                  f"their payloads share read as marked, false-positive probability "
+                  f"{c.false_positive_probability:.3g} over every pair of {n} registered payloads")
         else:
             print(f"no recipient identified among {n} registered payloads (best: "
                   f"{b.issued.recipient!r}, correlation {b.correlation:.3f}, false-positive "
                   f"probability {b.false_positive_probability:.3g})")
-    return 0 if result.identified else 1
+    named = result.identified or (result.collusion is not None and result.collusion.detected)
+    return 0 if named else 1
 
 
 def task_threads(threads: int | None, workers: int, scheduler, cores: int) -> int | None:
