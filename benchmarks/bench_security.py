@@ -159,7 +159,7 @@ def summary(results) -> list[str]:
         " where two payloads differ, the mean bin sits near the decision level, so each"
         " colluder's correlation falls towards the half of the bits they share. Tracing's pair"
         " test (the bits two payloads share, read alone; :func:`meshmark.trace.collusion`) names"
-        f" colluders only {named_ok} times and anyone innocent {named_bad} times (of {2 * n}).",
+        f" only colluders {named_ok} times and anyone innocent {named_bad} times (of {2 * n}).",
         f"* **Flattening** (knows the method, not the key): flattening Cho's global carrier alone"
         f" leaves the mark detected on {sum(a[0] for a in fg)} of {n} meshes, at a distortion from"
         f" the marked mesh of HD {rng([a[4] for a in fg])} (the mark itself: {rng(mark_hd)});"
