@@ -131,6 +131,32 @@ def test_trace_names_nobody_on_an_unmarked_copy_or_one_marked_with_another_key(c
     assert not _who(other, F, params, issued).identified
 
 
+def test_trace_points_at_the_recipients_whose_copies_were_averaged(catalogue, tmp_path, capsys):
+    """Averaged copies: no single payload is detected; the pair test ranks two of the colluders
+    first — significant when they share enough bits (three copies here, 37 shared bits all read),
+    not always (two copies sharing 31 bits, 29 read: p ≈ 1e-5, above the 1e-6 rate; see
+    docs/SECURITY.md) — and names them through the CLI; an unmarked copy names no pair."""
+    from meshmark.cli import main
+    from meshmark.mesh import mesh_from_arrays, save_mesh
+
+    V, F, params, copies, issued, path = catalogue
+    two = _who((copies["customer-2"] + copies["customer-5"]) / 2, F, params, issued)
+    assert not two.identified
+    assert {two.collusion.first.recipient, two.collusion.second.recipient} == {"customer-2",
+                                                                               "customer-5"}
+    assert two.collusion.false_positive_probability < 1e-3
+    group = ("customer-0", "customer-3", "customer-9")
+    mean = np.mean([copies[g] for g in group], axis=0)
+    three = _who(mean, F, params, issued)
+    assert not three.identified and three.collusion.detected
+    assert {three.collusion.first.recipient, three.collusion.second.recipient} <= set(group)
+    assert not _who(V, F, params, issued).collusion.detected
+    save_mesh(mesh_from_arrays(mean, F), tmp_path / "mean.ply")
+    assert main(["trace", str(tmp_path / "mean.ply"), "--registry", str(path), "--key", "studio",
+                 "--quiet"]) == 0
+    assert capsys.readouterr().out.startswith("COLLUSION")
+
+
 def test_trace_survives_noise(catalogue):
     _, F, params, copies, issued, _ = catalogue
     Vn, Fn = attacks.noise(copies["customer-7"], F, 0.1, seed=3)
