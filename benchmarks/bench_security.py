@@ -171,11 +171,13 @@ def summary(results) -> list[str]:
         " (the decision's false-positive rate is 1e-6 per test).",
         "",
         "The key protects *which* payload is read, not the mark's *existence*: someone with this"
-        " code can find the carriers and erase or overwrite the bits without the key. A"
-        " key-dependent layout (a secret offset of the bin grid, or a secret norm origin, drawn from"
-        " the key) would make blind flattening and over-marking miss the bins; it is not built yet"
-        " (see the issue notes). Until then the mark proves ownership against pipelines and casual"
-        " copying, and the registry's records (dates, hashes) order competing claims.",
+        " code can find the carriers and erase or overwrite the bits without the key. A secret"
+        " continuous offset (of the bin grid, or of the norm origin) would not be enough: the"
+        " detector's own payload-blind energy search would find it for the attacker. A"
+        " key-dependent, spatially coherent split of each bin's vertices read as a differential"
+        " statistic is the direction to measure; it is not built (see the issue notes). Until then"
+        " the mark proves ownership against pipelines and casual copying, and the registry's"
+        " records (dates, hashes) order competing claims.",
         "",
     ]
 
