@@ -17,16 +17,14 @@ line per method and mesh).
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
+import provenance  # benchmarks/provenance.py (the script's directory is on the path)
 
 from meshmark import attacks
 from meshmark.errors import MeshmarkError
-from meshmark.mesh import load_mesh
+from meshmark.mesh import atomic_write, load_mesh
 from meshmark.metrics import surface_distances
 from meshmark.params import Params
 from meshmark.payload import parse_hex
@@ -171,12 +169,7 @@ def main() -> None:
     args = ap.parse_args()
     strengths = [float(s) for s in args.strengths.split(",")]
     methods = args.methods.split(",")
-    root = Path(__file__).resolve().parents[1]
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
-                            text=True).stdout.strip() or "unknown"
-    dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "src"], cwd=root).returncode
-    header = (f"commit {commit}{' +uncommitted src' if dirty else ''}, "
-              f"{time.strftime('%Y-%m-%d', time.gmtime())}, {os.cpu_count()} cores")
+    header = provenance.header()
     results: dict = {}
     for name in args.meshes or DEFAULT:
         mesh = load_mesh(Path(name) if name.endswith(".ply") else SHARED / f"{name}.ply")
@@ -194,9 +187,7 @@ def main() -> None:
                       row.get("attacks"), flush=True)
             results[stem][method] = rows
     out = Path(args.out)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(markdown(results, args, header))
-    tmp.replace(out)
+    atomic_write(out, markdown(results, args, header))
     plot(results, out.with_name("rd.png"))
     print(out.read_text())
 

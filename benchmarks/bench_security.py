@@ -25,14 +25,13 @@ the original's diagonal. Prints each line and writes the Markdown tables to ``--
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
+import provenance  # benchmarks/provenance.py (the script's directory is on the path)
 
-from meshmark.mesh import load_mesh
+from meshmark.mesh import atomic_write, load_mesh
 from meshmark.metrics import surface_distances
 from meshmark.params import Params
 from meshmark.payload import to_hex
@@ -241,21 +240,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="docs/SECURITY.md")
     args = ap.parse_args()
-    root = Path(__file__).resolve().parents[1]
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
-                            text=True).stdout.strip() or "unknown"
-    dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "src"], cwd=root).returncode
-    header = (f"commit {commit}{' +uncommitted src' if dirty else ''}, "
-              f"{time.strftime('%Y-%m-%d', time.gmtime())}, {os.cpu_count()} cores")
+    header = provenance.header()
     results = []
     for name in args.meshes or DEFAULT:
         r = run_mesh(name, args.keys, args.seed)
         results.append(r)
         print(r, flush=True)
     text = markdown(results, args, header)
-    tmp = Path(args.out).with_suffix(".tmp")
-    tmp.write_text(text)
-    tmp.replace(args.out)
+    atomic_write(args.out, text)
     print(text)
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import Geometry, analysis_surface, geometry, local_carrier
+from meshmark.carriers import Carrier, Geometry, analysis_surface, geometry, local_carrier
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
@@ -74,18 +74,27 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
     """
     if geom is None:
         geom = geometry(analysis_surface(V, F, smoothing), F)
+    out = []
+    for spec, car in local_carriers(geom, search, range_quantiles=range_quantiles,
+                                    min_capacity=min_capacity):
+        r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
+                         strength=strength)
+        out.append(LocalReading(spec, int(car.vertices.size), r))
+    return out
+
+
+def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02, 0.9),
+                   min_capacity: float = 0.0) -> list[tuple[CarrierSpec, Carrier]]:
+    """Every local carrier the blind search finds on ``geom`` that can be read: a norm range of
+    positive width and at least ``min_capacity`` effective vertices (see :func:`read_local`)."""
     c, p, R = find_pairs(geom, search)
     out = []
     for i in range(len(R)):
         car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
                             range_quantiles=range_quantiles)
         lo, hi = car.rho_range
-        if car.vertices.size < 2 or not hi > lo or car.capacity < min_capacity:
-            continue
-        r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
-                         strength=strength)
-        out.append(LocalReading(CarrierSpec(c[i], p[i], float(R[i])),
-                                int(car.vertices.size), r))
+        if car.vertices.size >= 2 and hi > lo and car.capacity >= min_capacity:
+            out.append((CarrierSpec(c[i], p[i], float(R[i])), car))
     return out
 
 

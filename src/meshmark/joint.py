@@ -143,10 +143,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         marked = res.V
         if progress:
             progress("verifying with the blind extractor")
-        found = read_local(marked, F, params.n_bits, search, min_count=params.min_bin_count,
-                           variant=params.variant, strength=params.carrier_strength,
-                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
-                           min_capacity=params.min_capacity, geom=res.geom)
+        found = _read_local(marked, F, params, geom=res.geom)
         ext = local_extraction(found, key, params)
         glob = extract_global(marked, F, key, params) if with_global else None
         if glob is not None:
@@ -205,6 +202,16 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     return marked, report
 
 
+def _read_local(V, F, params: Params, geom=None) -> list[LocalReading]:
+    """Every local carrier the blind search finds and its bins (key not applied), as the
+    extractor reads them: :func:`meshmark.detection.read_local` with ``params``."""
+    return read_local(V, F, params.n_bits, search_for(params.local_band),
+                      min_count=params.min_bin_count, variant=params.variant,
+                      strength=params.carrier_strength, range_quantiles=params.range_quantiles,
+                      smoothing=params.local_smoothing, min_capacity=params.min_capacity,
+                      geom=geom)
+
+
 def extract_global(V, F, key, params: Params) -> Extraction:
     """The global carrier's reading inside method "joint" (method "global"'s extraction)."""
     ext = extract_regions(V, F, key, global_params(params))
@@ -214,10 +221,7 @@ def extract_global(V, F, key, params: Params) -> Extraction:
 def extract_carriers(V, F, key, params: Params, progress: Progress) -> Extraction:
     if progress:
         progress("finding local carriers")
-    found = read_local(V, F, params.n_bits, search_for(params.local_band),
-                       min_count=params.min_bin_count, variant=params.variant,
-                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
-                       smoothing=params.local_smoothing, min_capacity=params.min_capacity)
+    found = _read_local(V, F, params)
     ext = local_extraction(found, key, params)
     if params.method == "joint":
         if progress:
@@ -237,10 +241,7 @@ def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
     r, reg = read_region(V, reg, gp)
     glob = LocalReading(CarrierSpec(reg.centre, reg.centre, float("inf")), int(reg.vertices.size),
                         r)
-    found = read_local(V, F, params.n_bits, search_for(params.local_band),
-                       min_count=params.min_bin_count, variant=params.variant,
-                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
-                       smoothing=params.local_smoothing, min_capacity=params.min_capacity)
+    found = _read_local(V, F, params)
     return [glob, *found]
 
 

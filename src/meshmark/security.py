@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmark.carriers import analysis_surface, geometry, local_carrier
-from meshmark.detection import search_for
+from meshmark.carriers import analysis_surface, geometry
+from meshmark.detection import local_carriers, search_for
 from meshmark.embedding import solve_step
 from meshmark.histogram import flatten_bins
 from meshmark.mesh import check_arrays
 from meshmark.params import Params
 from meshmark.regions import analyse
-from meshmark.search import find_pairs
 
 
 def _carriers(V, F, params: Params):
@@ -39,15 +38,11 @@ def _carriers(V, F, params: Params):
             if reg.capacity >= params.min_capacity:
                 out.append((reg.vertices, reg.weights, reg.centre, reg.rho_range, None))
     else:
-        search = search_for(params.local_band)
         geom = geometry(analysis_surface(V, F, params.local_smoothing), F)
-        c, p, R = find_pairs(geom, search)
-        for i in range(len(R)):
-            car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
-                                range_quantiles=params.range_quantiles)
-            lo, hi = car.rho_range
-            if car.vertices.size >= 2 and hi > lo and car.capacity >= params.min_capacity:
-                out.append((car.vertices, car.weights, car.origin, car.rho_range, car.taper))
+        for _, car in local_carriers(geom, search_for(params.local_band),
+                                     range_quantiles=params.range_quantiles,
+                                     min_capacity=params.min_capacity):
+            out.append((car.vertices, car.weights, car.origin, car.rho_range, car.taper))
     return out
 
 

@@ -96,7 +96,8 @@ def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress):
     written, when the mark at the strength the budget allows is not found by blind detection."""
     from meshmark.metrics import surface_distances
 
-    budget = params.max_rms * surface_diagonal(V0, F)
+    diag = surface_diagonal(V0, F)
+    budget = params.max_rms * diag
     strength = float(params.strength)
     for attempt in range(1, RMS_ATTEMPTS + 1):
         if progress:
@@ -112,7 +113,7 @@ def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress):
         if rms <= budget:
             return W, replace(report, max_rms=params.max_rms, rms_distance=rms)
         reached = (f"at strength {strength:.3g} the RMS is "
-                   f"{100 * rms / surface_diagonal(V0, F):.3g} %")
+                   f"{100 * rms / diag:.3g} %")
         strength *= 0.97 * budget / rms
         if strength < MIN_STRENGTH:
             reached += f"; the budget would need strength {strength:.2g}, below {MIN_STRENGTH:g}"
