@@ -168,21 +168,3 @@ def test_tail_weights_reproduce_tail_mean():
             assert tail_mean(x, w, q, upper) == pytest.approx((take * x).sum() / take.sum())
     assert tail_mean(x, w, 1.0, False) == pytest.approx((w * x).sum() / w.sum())
     assert tail_mean(x, w, 0.1, True) > tail_mean(x, w, 0.1, False)
-
-
-def test_analysis_surface_solves_the_smoothing_step_and_ignores_placement():
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
-    from meshmark.carriers import analysis_surface
-    from meshmark.spectral import cotan_stiffness
-
-    V, F = bumpy(sub=3)
-    S = analysis_surface(V, F, 0.7)
-    A = (sp.identity(len(V), format="csc") - 0.7 * cotan_stiffness(V, F)).tocsc()
-    assert np.abs(A @ S - V).max() < 1e-10
-    assert np.abs(S - np.column_stack([spsolve(A, V[:, k]) for k in range(3)])).max() < 1e-10
-    rot = Rotation.from_euler("xyz", [0.4, 1.0, -0.3]).as_matrix()
-    moved = analysis_surface(3.0 * V @ rot.T + 50.0, F, 0.7)
-    assert np.abs(moved - (3.0 * S @ rot.T + 50.0)).max() < 1e-9
-    assert np.array_equal(analysis_surface(V, F, 0.0), V)

@@ -125,50 +125,6 @@ def geometry(V, F, *, cell: float | None = None) -> Geometry:
                     grid=build_grid(V, area, cell), vector_area=vector_area)
 
 
-def analysis_surface(V, F, smoothing: float = 1.0) -> np.ndarray:
-    """The surface the local carriers are measured on: one implicit smoothing step ``(I − λQ) S = V``.
-
-    Q is the cotan stiffness (eq. 3): its weights are angles only, so the step is invariant to
-    rotation, scale and translation, and it involves no global quantity (no total area, no λ₂) — a
-    crop changes S only near the cut, decaying ring by ring. Unit mass makes the step length about
-    λ vertex areas, i.e. it smooths at the sampling scale: it removes the vertex-level ripples an
-    embedding adds (Cho's bins are narrower than an edge) and leaves shapes at the carriers' scale
-    (tens of edges) alone. Measured with prototype scripts (docs/crop-carriers.md): on the raw
-    positions, the ripples changed the lumped areas and the mean normals enough to move a carrier's
-    origin by 0.1–0.9 of a bin width per embedding step, and most carriers never converged.
-    ``λ = 0`` returns V.
-
-    Solved by a sparse Cholesky factor (CHOLMOD via cholespy; ``I − λQ`` is symmetric positive
-    definite, Q being negative semi-definite). Measured once on this machine, loaded, by a one-off
-    script (not kept): bunny_12942v 0.14 s (SuperLU 0.09 s), dragon 0.51 s (0.49 s), igea 2.4 s
-    (4.2 s). Conjugate
-    gradients were 5× slower on the bunny, whose slivers make the matrix ill-conditioned, and
-    preconditioned by the factor of the unmarked mesh still took ~24 iterations per coordinate
-    after an embedding step (the steps change sliver cotangents a lot): refactoring is cheaper.
-    """
-    V = np.asarray(V, dtype=np.float64)
-    if smoothing <= 0:
-        return V
-    import scipy.sparse as sp
-
-    from meshmark.spectral import cotan_stiffness
-
-    A = (sp.identity(V.shape[0], format="csc") - smoothing * cotan_stiffness(V, F)).tocsc()
-    A.sort_indices()
-    try:
-        from cholespy import CholeskySolverD, MatrixType
-    except ImportError:  # pragma: no cover - cholespy is a dependency; SuperLU if it is broken
-        from scipy.sparse.linalg import splu
-
-        lu = splu(A)
-        return np.column_stack([lu.solve(np.ascontiguousarray(V[:, k])) for k in range(3)])
-    factor = CholeskySolverD(A.shape[0], A.indptr.astype(np.int32), A.indices.astype(np.int32),
-                             A.data.astype(np.float64), MatrixType.CSC)
-    out = np.zeros_like(V)
-    factor.solve(np.ascontiguousarray(V), out)
-    return out
-
-
 # --- spatial hash and ball sums (numba) ----------------------------------------------------------
 
 

@@ -57,8 +57,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meshmark.carriers import Carrier, Geometry, analysis_surface, geometry, local_carrier, pair_fixed_point
+from meshmark.carriers import Carrier, Geometry, geometry, local_carrier, pair_fixed_point
 from meshmark.histogram import BinReading, embed_bits, read_bits
+from meshmark.smoothing import Smoother, analysis_surface
 
 #: Method "joint": the global carrier counts as marked when every bin reads with this margin
 #: (Cho's fixed point leaves some bins short of the full target, as the global method does;
@@ -167,6 +168,18 @@ def _signed_margins(reading: BinReading, bin_bits) -> np.ndarray:
     return m[~reading.erased]
 
 
+#: The local phase also ends when every local carrier reads with margin and the global carrier's
+#: worst margin has gained less than STALL_GAIN over the last STALL_STEPS steps: where the distortion
+#: bound clips its vertices it cannot reach GLOBAL_MARGIN (bunny: stuck at 0.44 from the 12th step,
+#: and the loop ran 6 more steps to its budget moving nothing that mattered).
+STALL_STEPS = 3
+STALL_GAIN = 0.01
+
+
+def _stalled(history) -> bool:
+    return len(history) > STALL_STEPS and history[-1] - history[-1 - STALL_STEPS] < STALL_GAIN
+
+
 def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, variant: str = "mean",
                 gamma: float = 1.0, beta: float = 1.0, taper_start: float = 0.7,
                 range_quantiles=(0.02, 0.9), smoothing: float = 1.0, max_steps: int = 14,
@@ -196,12 +209,14 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     many steps pushing the marked mesh's short bins to the hold, still alone), then held at
     ``GLOBAL_HOLD`` of its target in the local carriers' per-vertex solves, on the vertices outside
     them (module doc). The loop stops when every local bin reads with margin 0.95 and every global
-    one with ``GLOBAL_MARGIN``. The global carrier is never dropped. ``progress(stage)`` is told
-    each step.
+    one with ``GLOBAL_MARGIN`` (or the global margin has stalled, ``STALL_STEPS``). The global
+    carrier is never dropped. ``progress(stage)`` is told each step.
     """
     V0 = np.asarray(V0, dtype=np.float64)
+    # one symbolic factorisation of the smoothing step for every step of every round
+    smoother = Smoother(F, len(V0), smoothing)
     if geom0 is None:
-        geom0 = geometry(analysis_surface(V0, F, smoothing), F)
+        geom0 = geometry(analysis_surface(V0, F, smoothing, smoother=smoother), F)
     bin_bits = np.asarray(bin_bits)
     n_bits = bin_bits.size
     kw = dict(gamma=gamma, beta=beta, taper_start=taper_start, range_quantiles=range_quantiles)
@@ -217,6 +232,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
         global_done = global_carrier is None
         budget = max_steps
         cars, worst, geom = [None] * len(cur), [-np.inf] * len(cur), geom0
+        held = []  # the global carrier's worst margin at each step of the local phase
         for step in range(max_steps + GLOBAL_STEPS + 1):
             if progress:
                 what = "the global carrier" if not global_done else f"{len(cur)} local carriers"
@@ -238,7 +254,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 # the local carriers are measured only from here: while the global one is marked
                 # alone they are not pushed (measuring them cost an analysis surface per step);
                 # their fixed points are then re-solved from the chosen ones, nearby
-                geom = geom0 if step == 0 else geometry(analysis_surface(V, F, smoothing), F)
+                geom = geom0 if step == 0 else geometry(
+                    analysis_surface(V, F, smoothing, smoother=smoother), F)
                 cars, worst = [], []
                 for i, s in enumerate(cur):
                     car, cur[i] = measure(geom, s, **kw)
@@ -252,8 +269,10 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                     worst.append(float(sm.min()) if sm.size else -np.inf)
             if trace is not None:  # per step: the global carrier's worst margin, the locals'
                 trace.append((gworst, tuple(worst)))
-            if global_done and min(worst, default=np.inf) >= 0.95 and gworst >= GLOBAL_MARGIN \
-                    or step == budget:
+            if global_done:
+                held.append(gworst)
+            if global_done and min(worst, default=np.inf) >= 0.95 and (
+                    gworst >= GLOBAL_MARGIN or _stalled(held)) or step == budget:
                 break
             if not global_done and step < GLOBAL_STEPS:
                 # the global carrier alone: Cho's fixed point — the original marked again with the

@@ -15,10 +15,11 @@ Method II (variance)
 
 Choices the paper leaves open, and why:
 
-* **k by bisection, not Δk steps.** The paper walks k by fixed steps Δk until the mean crosses its target,
-  which overshoots by up to one step — extra distortion for nothing — and makes the cost depend on Δk.
-  The bin mean is strictly monotone in k, so bisection on log k (60 halvings, vectorised over all bins at
-  once) lands on the target to ~1e-12 and always on the safe side of it.
+* **k solved, not walked by Δk steps.** The paper walks k by fixed steps Δk until the mean crosses its
+  target, which overshoots by up to one step — extra distortion for nothing — and makes the cost
+  depend on Δk. The bin mean is strictly monotone and smooth in log k, so a bracketed Newton solve on
+  log k (:func:`_solve_exponents`, ~6 evaluations per bin where 60 halvings of a bisection were
+  needed) lands on the target to ~1e-12 and always on the safe side of it.
 * **Bins already past their target are left alone** (k = 1): the least distortion that carries the bit.
 * **Optional weights.** Means may be weighted (the watermark uses per-vertex area) so that a bin's
   statistic describes the surface rather than its sampling, which is what survives re-meshing.
@@ -37,8 +38,9 @@ from numba import njit
 
 from meshmark.errors import MeshmarkError
 
-#: number of bisection halvings of log k; 60 reaches the target to about 1e-12 in mean.
-_BISECTION_STEPS = 60
+#: the exponent is solved to this width of its bracket in log₂ k (a bin mean within ~1e-12 of
+#: its target)
+_LOGK_TOL = 1e-11
 #: k is searched in [2**-_LOGK_SPAN, 2**_LOGK_SPAN].
 _LOGK_SPAN = 12.0
 
@@ -157,28 +159,85 @@ def _levels(variant, strength):
     raise MeshmarkError(f"unknown histogram variant {variant!r} (use 'mean' or 'variance')")
 
 
+@njit(cache=True)
+def _solve_exponents(logs, index, weights, target, n_bits, power, safe_high, span, tol):
+    """Per bin, log₂ k solving ``Σ w·exp(power·k·L) / Σ w = target`` (L = the log of the in-bin
+    value, so the sum is the bin's statistic, decreasing in k): Newton on log₂ k inside a bracket
+    that every evaluation shrinks, bisection where Newton would leave it, and a last step of ``tol``
+    across the root so the bracket closes on both sides; then the bracket's end on the safe side.
+    """
+    counts = np.zeros(n_bits + 1, dtype=np.int64)
+    for i in range(index.size):
+        if index[i] >= 0:
+            counts[index[i] + 1] += 1
+    start = np.cumsum(counts)
+    fill = start[:-1].copy()
+    members = np.empty(start[-1], dtype=np.int64)
+    for i in range(index.size):
+        b = index[i]
+        if b >= 0:
+            members[fill[b]] = i
+            fill[b] += 1
+    ln2 = np.log(2.0)
+    out = np.zeros(n_bits)
+    for b in range(n_bits):
+        a, e = start[b], start[b + 1]
+        den = 0.0
+        for t in range(a, e):
+            den += weights[members[t]]
+        lo, hi = -span, span
+        if e > a and den > 0.0:
+            u = 0.0
+            for _ in range(200):
+                k = 2.0 ** u
+                f = 0.0
+                df = 0.0
+                for t in range(a, e):
+                    i = members[t]
+                    L = logs[i]
+                    if L == -np.inf:
+                        continue  # a zero value stays zero for every k > 0
+                    v = weights[i] * np.exp(power * k * L)
+                    f += v
+                    df += v * power * L
+                f = f / den - target[b]
+                df = df / den * k * ln2      # d/du of the statistic, u = log2 k (≤ 0)
+                if f > 0.0:
+                    lo = max(lo, u)
+                else:
+                    hi = min(hi, u)
+                if hi - lo <= tol:
+                    break
+                un = u - f / df if df < 0.0 else np.nan
+                if not (lo < un < hi):
+                    un = 0.5 * (lo + hi)
+                elif abs(un - u) < tol:
+                    # converged: one step of tol across the root closes the bracket
+                    un = min(max(u + (tol if f > 0.0 else -tol), lo + 0.5 * tol), hi - 0.5 * tol)
+                u = un
+        out[b] = lo if safe_high[b] else hi
+    return out
+
+
 def _exponents(x, index, weights, target, n_bits, variant, *, safe_high) -> np.ndarray:
     """Per bin, the exponent k of the in-bin map (eq. 11) that brings the bin's weighted statistic to
-    ``target``: a vectorised bisection on log2 k for every bin at once (the statistic decreases as
-    k grows). Where ``safe_high``, the end of the bracket whose statistic is at or above the target
-    is taken, elsewhere the one at or below it."""
-    log_lo = np.full(n_bits, -_LOGK_SPAN)
-    log_hi = np.full(n_bits, _LOGK_SPAN)
-    inside = index >= 0
-    xi, bi, wi = x[inside], index[inside], weights[inside]
-    den = np.bincount(bi, weights=wi, minlength=n_bits)
-    for _ in range(_BISECTION_STEPS):
-        mid = 0.5 * (log_lo + log_hi)
-        stat = np.bincount(
-            bi, weights=_statistic(_power(xi, 2.0 ** mid[bi], variant), variant) * wi,
-            minlength=n_bits,
-        )
-        with np.errstate(invalid="ignore", divide="ignore"):
-            stat = stat / den
-        too_high = stat > target  # need a larger k
-        log_lo = np.where(too_high, mid, log_lo)
-        log_hi = np.where(too_high, log_hi, mid)
-    return np.where(safe_high, 2.0**log_lo, 2.0**log_hi)
+    ``target`` (it decreases as k grows), to ``_LOGK_TOL`` in log₂ k within ``2**±_LOGK_SPAN``.
+    Where ``safe_high``, the end of the final bracket whose statistic is at or above the target is
+    taken, elsewhere the one at or below it. Both statistics are a power of one in-bin value
+    (the mean of ρ̃^k; the second moment of sign(ρ̂)|ρ̂|^k is the mean of |ρ̂|^2k), so the solve runs
+    on its logarithm, computed once (:func:`_solve_exponents`)."""
+    with np.errstate(divide="ignore"):
+        logs = np.log(np.abs(_to_signed(x)) if variant != "mean" else x)
+    power = 1.0 if variant == "mean" else 2.0
+    log_k = _solve_exponents(np.ascontiguousarray(logs, dtype=np.float64),
+                             np.ascontiguousarray(index, dtype=np.int64),
+                             np.ascontiguousarray(weights, dtype=np.float64),
+                             np.ascontiguousarray(np.broadcast_to(target, (n_bits,)),
+                                                  dtype=np.float64),
+                             n_bits, power, np.ascontiguousarray(np.broadcast_to(safe_high, (n_bits,)),
+                                                  dtype=np.bool_),
+                             _LOGK_SPAN, _LOGK_TOL)
+    return 2.0 ** log_k
 
 
 def embed_bits(

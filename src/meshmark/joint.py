@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, analysis_surface, geometry
+from meshmark.carriers import Carrier, geometry
 from meshmark.detection import (
     MIN_DETECTABLE_BITS,
     Detection,
@@ -39,6 +39,7 @@ from meshmark.payload import to_hex
 from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
 from meshmark.regions import Progress
 from meshmark.search import choose_carriers, find_pairs
+from meshmark.smoothing import analysis_surface
 
 
 def global_params(params: Params) -> Params:

@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmark.carriers import analysis_surface, geometry
+from meshmark.carriers import geometry
 from meshmark.detection import local_carriers, search_for
 from meshmark.embedding import solve_step
 from meshmark.histogram import flatten_bins
 from meshmark.mesh import check_arrays
 from meshmark.params import Params
 from meshmark.regions import analyse
+from meshmark.smoothing import analysis_surface
 
 
 def _carriers(V, F, params: Params):

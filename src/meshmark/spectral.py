@@ -45,10 +45,10 @@ from meshmark.mesh import check_arrays
 
 # Near-degenerate triangles: the sine of an angle is floored at this fraction of the product of the
 # two edge lengths (bounds |cot| by ~1e8 instead of inf/NaN); faces whose doubled area is below
-# _DEGENERATE_REL times the mean doubled area carry no stiffness at all (a zero-area sliver has no
+# DEGENERATE_REL times the mean doubled area carry no stiffness at all (a zero-area sliver has no
 # well-defined gradient, and dropping it is the limit of its FEM contribution weighted by area).
-_SIN_FLOOR = 1e-8
-_DEGENERATE_REL = 1e-12
+SIN_FLOOR = 1e-8
+DEGENERATE_REL = 1e-12
 
 _check_mesh = check_arrays  # the name meshmark.saliency imports
 
@@ -64,10 +64,16 @@ def _face_geometry(V, F):
     cross = np.linalg.norm(np.cross(a, b), axis=2)  # (m, 3); equal for the three corners
     dbl_area = cross[:, 0]
     lens = np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2)
-    cot = dot / np.maximum(cross, _SIN_FLOOR * lens + np.finfo(float).tiny)
+    cot = dot / np.maximum(cross, SIN_FLOOR * lens + np.finfo(float).tiny)
     mean_area = dbl_area.mean() if dbl_area.size else 0.0
-    cot[dbl_area <= _DEGENERATE_REL * mean_area] = 0.0
+    cot[dbl_area <= DEGENERATE_REL * mean_area] = 0.0
     return dbl_area, cot
+
+
+def corner_cotangents(V, F) -> np.ndarray:
+    """Cotangent of every face corner (m, 3), corner c opposite the edge ``(F[:, c+1], F[:, c+2])``;
+    0 on degenerate faces (the entries of eq. 3 before assembly)."""
+    return _face_geometry(V, F)[1]
 
 
 def cotan_stiffness(V, F) -> sp.csr_matrix:

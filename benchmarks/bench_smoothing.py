@@ -1,0 +1,85 @@
+"""The analysis surface's solve, ``(I − λQ) S = V``, by each route (meshmark.smoothing).
+
+For each mesh: CHOLMOD (cholespy) factoring from scratch (what every embedding step did before),
+the LDLᵀ factor of meshmark.smoothing refactored on its fixed pattern (the route up to
+``DIRECT_MAX_VERTICES``), and Jacobi-preconditioned CG (above it); each the best of ``--repeat``
+solves of all three coordinates after a warm-up, with the largest difference from CHOLMOD's
+solution relative to the surface's size. The embedder solves once per joint step (20–30 per
+embedding), the extractor once.
+
+    python benchmarks/bench_smoothing.py [--meshes bunny_12942v,dragon,igea] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from provenance import header  # noqa: E402
+
+import meshmark.smoothing as sm  # noqa: E402
+from meshmark.io import load_mesh  # noqa: E402
+from meshmark.spectral import cotan_stiffness  # noqa: E402
+
+MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+
+
+def best(f, repeat):
+    f()  # warm-up (numba, the symbolic factorisation)
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = f()
+        times.append(time.perf_counter() - t)
+    return min(times), out
+
+
+def cholmod(V, F, lam):
+    from cholespy import CholeskySolverD, MatrixType
+
+    A = (sp.identity(len(V), format="csc") - lam * cotan_stiffness(V, F)).tocsc()
+    A.sort_indices()
+    f = CholeskySolverD(A.shape[0], A.indptr.astype(np.int32), A.indices.astype(np.int32),
+                        A.data.astype(np.float64), MatrixType.CSC)
+    out = np.zeros_like(V)
+    f.solve(np.ascontiguousarray(V), out)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--meshes", default="bunny_12942v,dragon,igea")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args(argv)
+    print(f"# {header()}; λ = 1 (Params.local_smoothing); best of {args.repeat} after a warm-up; "
+          f"meshmark routes: LDLᵀ up to {sm.DIRECT_MAX_VERTICES} vertices, CG above")
+    print(f"{'mesh':16s} {'V':>8s} {'CHOLMOD':>9s} {'LDLᵀ refactor':>14s} {'CG':>9s} "
+          f"{'LDLᵀ err':>9s} {'CG err':>9s}")
+    for name in args.meshes.split(","):
+        mesh = load_mesh(MESHES / f"{name}.ply")
+        V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+        size = float(np.linalg.norm(V.max(0) - V.min(0)))
+        t_ch, ref = best(lambda V=V, F=F: cholmod(V, F, 1.0), args.repeat)
+        smoother = sm.Smoother(F, len(V), 1.0)
+        saved = sm.DIRECT_MAX_VERTICES
+        try:
+            sm.DIRECT_MAX_VERTICES = len(V)      # force the factor
+            t_ldl, s_ldl = best(lambda V=V, s=smoother: s(V), args.repeat)
+            sm.DIRECT_MAX_VERTICES = -1          # force CG
+            t_cg, s_cg = best(lambda V=V, s=smoother: s(V), args.repeat)
+        finally:
+            sm.DIRECT_MAX_VERTICES = saved
+        print(f"{name:16s} {len(V):8d} {t_ch:8.3f}s {t_ldl:13.3f}s {t_cg:8.3f}s "
+              f"{np.abs(s_ldl - ref).max() / size:9.1e} {np.abs(s_cg - ref).max() / size:9.1e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
