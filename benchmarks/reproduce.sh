@@ -38,6 +38,7 @@ run saliency python benchmarks/bench_saliency.py
 run geodesic python benchmarks/bench_geodesic.py
 run geodesic-accuracy python -m pytest -q -s -p no:cacheprovider tests/test_geodesic.py
 run metrics python benchmarks/bench_metrics.py
+run smoothing python benchmarks/bench_smoothing.py
 run scale python benchmarks/bench_scale.py --sizes bunny_12942v,dragon,igea
 run scale-1m python benchmarks/bench_scale.py --sizes igea4x --repeat 1 --timeout 600
 run crop python benchmarks/bench_crop.py --cuts 20 --method joint

@@ -34,7 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from meshmark.errors import MeshmarkError
 
@@ -369,15 +369,16 @@ def _energy(rho, w, lo, hi, n_bits, min_count, cap, level, variance, sums, wsum,
     return e
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _sync_energy(rho, w, lo0, hi0, du, dv, n_bits, min_count, cap, level, variance):
     """Mark energy (:func:`_energy`) over the bins of every candidate range
-    ``[lo0 + du[i], hi0 + dv[j]]``; −1 for an empty range."""
+    ``[lo0 + du[i], hi0 + dv[j]]``; −1 for an empty range. Candidates in parallel (each its own
+    scratch buffers; the values do not depend on the thread count)."""
     out = np.empty((du.size, dv.size))
-    sums = np.zeros(n_bits)
-    wsum = np.zeros(n_bits)
-    w2sum = np.zeros(n_bits)
-    for i in range(du.size):
+    for i in prange(du.size):
+        sums = np.zeros(n_bits)
+        wsum = np.zeros(n_bits)
+        w2sum = np.zeros(n_bits)
         for j in range(dv.size):
             lo = lo0 + du[i]
             hi = hi0 + dv[j]
@@ -443,15 +444,15 @@ def synchronise(
     return (lo, hi) if best >= start + 0.5 * (hi_t - level) else (lo0, hi0)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _centre_energy(P, w, centres, lo, hi, n_bits, min_count, cap, level, variance):
-    """Mark energy (:func:`_energy`) of the norms from each candidate centre."""
+    """Mark energy (:func:`_energy`) of the norms from each candidate centre (in parallel)."""
     out = np.empty(centres.shape[0])
-    rho = np.empty(P.shape[0])
-    sums = np.zeros(n_bits)
-    wsum = np.zeros(n_bits)
-    w2sum = np.zeros(n_bits)
-    for c in range(centres.shape[0]):
+    for c in prange(centres.shape[0]):
+        rho = np.empty(P.shape[0])
+        sums = np.zeros(n_bits)
+        wsum = np.zeros(n_bits)
+        w2sum = np.zeros(n_bits)
         for k in range(P.shape[0]):
             dx = P[k, 0] - centres[c, 0]
             dy = P[k, 1] - centres[c, 1]
