@@ -83,6 +83,12 @@ def test_a_smoother_built_for_another_mesh_is_not_used():
     assert np.abs(analysis_surface(V2, F2, 1.0, smoother=sm) - ref).max() < 1e-10
     with pytest.raises(ValueError, match="built for"):
         sm(V2)
+    # the same vertex count, other faces (the vertices relabelled): not used either
+    perm = np.random.default_rng(0).permutation(len(V))
+    V3, F3 = np.empty_like(V), perm[F]
+    V3[perm] = V
+    _, ref3 = reference(V3, F3, 1.0)
+    assert np.abs(analysis_surface(V3, F3, 1.0, smoother=sm) - ref3).max() < 1e-10
 
 
 @settings(max_examples=25, deadline=None)

@@ -192,6 +192,6 @@ def analysis_surface(V, F, smoothing: float = 1.0, *, smoother: Smoother | None 
     if smoothing <= 0:
         return V
     if smoother is None or smoother.smoothing != smoothing or smoother.n != V.shape[0] \
-            or smoother.F.shape != F.shape:
-        smoother = Smoother(F, V.shape[0], smoothing)
+            or not np.array_equal(smoother.F, F):
+        smoother = Smoother(F, V.shape[0], smoothing)  # not built for these faces
     return smoother(V)
