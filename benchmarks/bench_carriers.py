@@ -5,7 +5,7 @@
 
 For each mesh (default: the paper's three and bimba, casting, fandisk from ../shared/meshes), the
 embedder's carriers are chosen (:func:`meshmark.search.choose_carriers`, on the analysis surface
-:func:`meshmark.carriers.analysis_surface`, as the local method does); then for ``--cuts``
+:func:`meshmark.smoothing.analysis_surface`, as the local method does); then for ``--cuts``
 random crops of each kind — plane cuts removing 10 / 30 / 50 % of the area, and balls keeping 50 %
 around a random vertex — the blind search (:func:`meshmark.search.find_pairs`) runs on the
 cropped mesh. Printed per mesh and kind: carriers the crop left whole (both balls), how many of

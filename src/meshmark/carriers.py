@@ -38,8 +38,9 @@ origin and range on a suspect mesh, blind, to a small fraction of a bin width. T
 
 Weights are lumped vertex areas (eq. 2), so that a bin statistic describes the surface rather than
 its sampling (what survives simplification). An embedding that writes the payload into these
-carriers must hold every centre, partner, axis and range where the extractor will find them; that
-embedding is not part of the package yet (see the README's limits).
+carriers must hold every centre, partner, axis and range where the extractor will find them
+(:mod:`meshmark.embedding`). Carriers are measured on the analysis surface
+(:mod:`meshmark.smoothing`), their bins read on the real positions.
 
 Per-mesh data (areas, normals, diagonal, a spatial grid) are computed once in :class:`Geometry`.
 Finding local carriers blind (the extractor's search, and the embedder's choice) is

@@ -65,7 +65,7 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
                smoothing: float = 1.0, min_capacity: float = 0.0,
                geom: Geometry | None = None) -> list[LocalReading]:
     """Every local carrier of the mesh (blind search on its analysis surface,
-    :func:`meshmark.carriers.analysis_surface`) and its bins, read on the real positions V.
+    :func:`meshmark.smoothing.analysis_surface`) and its bins, read on the real positions V.
 
     Carriers whose effective vertex count is below ``min_capacity`` are not read at all: the
     embedder never marks them (it needs ``n_bits × min_bin_count``), and each reading costs

@@ -108,7 +108,7 @@ class Params:
         :func:`meshmark.watermark.embed_arrays`), and fails when the mark cannot be carried within
         it. None: no budget (``strength`` as given).
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
-        found and measured (:func:`meshmark.carriers.analysis_surface`); bins are read on V.
+        found and measured (:func:`meshmark.smoothing.analysis_surface`); bins are read on V.
     """
 
     method: str = "joint"
