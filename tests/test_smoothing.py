@@ -94,11 +94,13 @@ def test_a_smoother_built_for_another_mesh_is_not_used():
 @settings(max_examples=25, deadline=None)
 @given(st.floats(0.05, 3.0), st.integers(0, 2**31 - 1))
 def test_smoothing_is_a_contraction_towards_the_centroid(lam, seed):
-    # I − λQ with Q negative semi-definite and zero row sums: S keeps V's centroid direction-free
-    # parts (a constant field is a fixed point) and never grows the spread of the vertices
+    # I − λQ with Q negative semi-definite and zero row sums: a constant field is a fixed point of
+    # the step (so the centroid stays), and the spread of the vertices never grows
     V, F = icosphere(2)
     V = V + 0.05 * np.random.default_rng(seed).normal(size=V.shape)
     S = analysis_surface(V, F, lam)
-    assert np.allclose(analysis_surface(np.ones_like(V), F, lam), 1.0)
+    U = Smoother(F, len(V), lam).matrix(V)
+    assert np.allclose(spsolve((U + sp.triu(U, 1).T).tocsc(), np.ones(len(V))), 1.0)
+    assert np.allclose(S.mean(0), V.mean(0))
     dev = lambda X: np.linalg.norm(X - X.mean(0))  # noqa: E731
     assert dev(S) <= dev(V) * (1 + 1e-12)

@@ -160,24 +160,14 @@ def _levels(variant, strength):
 
 
 @njit(cache=True)
-def _solve_exponents(logs, index, weights, target, n_bits, power, safe_high, span, tol):
-    """Per bin, log₂ k solving ``Σ w·exp(power·k·L) / Σ w = target`` (L = the log of the in-bin
-    value, so the sum is the bin's statistic, decreasing in k): Newton on log₂ k inside a bracket
-    that every evaluation shrinks, bisection where Newton would leave it, and a last step of ``tol``
-    across the root so the bracket closes on both sides; then the bracket's end on the safe side.
+def _solve_exponents(logs, members, start, weights, target, power, safe_high, span, tol):
+    """Per bin b, log₂ k solving ``Σ w·exp(power·k·L) / Σ w = target`` over its vertices
+    ``members[start[b]:start[b + 1]]`` (L = the log of the in-bin value, so the sum is the bin's
+    statistic, decreasing in k): Newton on log₂ k inside a bracket that every evaluation shrinks,
+    bisection where Newton would leave it, and a last step of ``tol`` across the root so the
+    bracket closes on both sides; then the bracket's end on the safe side.
     """
-    counts = np.zeros(n_bits + 1, dtype=np.int64)
-    for i in range(index.size):
-        if index[i] >= 0:
-            counts[index[i] + 1] += 1
-    start = np.cumsum(counts)
-    fill = start[:-1].copy()
-    members = np.empty(start[-1], dtype=np.int64)
-    for i in range(index.size):
-        b = index[i]
-        if b >= 0:
-            members[fill[b]] = i
-            fill[b] += 1
+    n_bits = start.size - 1
     ln2 = np.log(2.0)
     out = np.zeros(n_bits)
     for b in range(n_bits):
@@ -228,15 +218,14 @@ def _exponents(x, index, weights, target, n_bits, variant, *, safe_high) -> np.n
     on its logarithm, computed once (:func:`_solve_exponents`)."""
     with np.errstate(divide="ignore"):
         logs = np.log(np.abs(_to_signed(x)) if variant != "mean" else x)
-    power = 1.0 if variant == "mean" else 2.0
-    log_k = _solve_exponents(np.ascontiguousarray(logs, dtype=np.float64),
-                             np.ascontiguousarray(index, dtype=np.int64),
-                             np.ascontiguousarray(weights, dtype=np.float64),
-                             np.ascontiguousarray(np.broadcast_to(target, (n_bits,)),
-                                                  dtype=np.float64),
-                             n_bits, power, np.ascontiguousarray(np.broadcast_to(safe_high, (n_bits,)),
-                                                  dtype=np.bool_),
-                             _LOGK_SPAN, _LOGK_TOL)
+    inside = np.flatnonzero(index >= 0)
+    members = inside[np.argsort(index[inside], kind="stable")]   # vertices grouped by bin
+    start = np.searchsorted(index[members], np.arange(n_bits + 1))
+    target = np.ascontiguousarray(np.broadcast_to(target, (n_bits,)), np.float64)
+    safe_high = np.ascontiguousarray(np.broadcast_to(safe_high, (n_bits,)), np.bool_)
+    log_k = _solve_exponents(np.ascontiguousarray(logs, np.float64), members, start,
+                             np.ascontiguousarray(weights, np.float64), target,
+                             1.0 if variant == "mean" else 2.0, safe_high, _LOGK_SPAN, _LOGK_TOL)
     return 2.0 ** log_k
 
 

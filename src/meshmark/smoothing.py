@@ -7,7 +7,7 @@ pattern is the mesh's edge graph. :class:`Smoother` therefore computes the patte
 fill-reducing ordering and the symbolic factorisation once per face set, and each call only
 refactors the values (QDLDL's LDLᵀ, the factorisation inside OSQP). On large meshes the factor's
 fill outgrows the mesh and Jacobi-preconditioned conjugate gradients are faster (the matrix is
-I plus a Laplacian at the sampling scale: 50–150 iterations to 1e-12 on the shared meshes).
+I plus a Laplacian at the sampling scale: 67–150 iterations to 1e-12 on bunny, dragon and igea).
 
 Measured on this machine (``python benchmarks/bench_smoothing.py``, docs/bench/smoothing.txt):
 one solve by each route on the shared meshes, against CHOLMOD (cholespy) factoring from scratch.
@@ -26,7 +26,9 @@ from meshmark.spectral import DEGENERATE_REL, SIN_FLOOR
 @njit(cache=True)
 def _values(V, F, edge_pos, diag_pos, lam, nnz, sin_floor, degenerate_rel):
     """The upper triangle's values of ``I − λQ(V)`` on the fixed pattern, in one pass over the
-    corners: the cotangents exactly as :func:`meshmark.spectral.corner_cotangents` computes them."""
+    corners, with the cotangents (sine floor, degenerate faces) of
+    :func:`meshmark.spectral.cotan_stiffness` — a numba copy of its formula, because assembling it
+    by scipy took 30 of the 40 ms a step's solve cost on the bunny (tests compare the two)."""
     m = F.shape[0]
     dbl = np.empty(m)
     for f in range(m):
@@ -141,10 +143,10 @@ class Smoother:
 
 
 #: Above this many vertices the smoothing step is solved by conjugate gradients instead of the
-#: LDLᵀ factor, whose fill grows faster than the mesh. Measured (docs/bench/smoothing.txt): the
-#: factor's refactoring takes 16 ms on bunny_12942v, 40 ms on dragon (50k) and 1.7 s on igea (134k);
-#: Jacobi-preconditioned CG to a relative residual of 1e-12 takes 0.03 / 0.09 / 0.12 s per
-#: coordinate.
+#: LDLᵀ factor, whose fill grows faster than the mesh. Measured (docs/bench/smoothing.txt, all three
+#: coordinates): the refactored LDLᵀ takes 0.025 s on bunny_12942v, 0.071 s on dragon (50k) and
+#: 2.1 s on igea (134k); Jacobi-preconditioned CG to a relative residual of 1e-12 0.13 / 0.31 /
+#: 0.51 s.
 DIRECT_MAX_VERTICES = 80_000
 #: CG's relative residual; the solution then agrees with the direct one to ~1e-12 of its size
 CG_RTOL = 1e-12

@@ -70,12 +70,6 @@ def _face_geometry(V, F):
     return dbl_area, cot
 
 
-def corner_cotangents(V, F) -> np.ndarray:
-    """Cotangent of every face corner (m, 3), corner c opposite the edge ``(F[:, c+1], F[:, c+2])``;
-    0 on degenerate faces (the entries of eq. 3 before assembly)."""
-    return _face_geometry(V, F)[1]
-
-
 def cotan_stiffness(V, F) -> sp.csr_matrix:
     """Cotangent stiffness matrix ``Q`` of eq. 3.
 
