@@ -2,10 +2,11 @@
 
 For each mesh: CHOLMOD (cholespy) factoring from scratch (what every embedding step did before),
 the LDLᵀ factor of meshmark.smoothing refactored on its fixed pattern (the route up to
-``DIRECT_MAX_VERTICES``), and Jacobi-preconditioned CG (above it); each the best of ``--repeat``
-solves of all three coordinates after a warm-up, with the largest difference from CHOLMOD's
-solution relative to the surface's size. The embedder solves once per joint step (20–30 per
-embedding), the extractor once.
+``DIRECT_MAX_VERTICES``), and Jacobi-preconditioned CG (above it: meshmark's block CG, all three
+coordinates in one pass over the matrix) from V and warm-started from the previous solution; each
+the best of ``--repeat`` solves of all three coordinates after a warm-up, with the largest
+difference from CHOLMOD's solution relative to the surface's size. The embedder solves once per
+joint step (20–30 per embedding), the extractor once.
 
     python benchmarks/bench_smoothing.py [--meshes bunny_12942v,dragon,igea] [--repeat 3]
 """
@@ -61,23 +62,32 @@ def main(argv=None) -> int:
     print(f"# {header()}; λ = 1 (Params.local_smoothing); best of {args.repeat} after a warm-up; "
           f"meshmark routes: LDLᵀ up to {sm.DIRECT_MAX_VERTICES} vertices, CG above")
     print(f"{'mesh':16s} {'V':>8s} {'CHOLMOD':>9s} {'LDLᵀ refactor':>14s} {'CG':>9s} "
-          f"{'LDLᵀ err':>9s} {'CG err':>9s}")
+          f"{'CG warm':>9s} {'LDLᵀ err':>9s} {'CG err':>9s} {'warm err':>9s}")
     for name in args.meshes.split(","):
         mesh = load_mesh(MESHES / f"{name}.ply")
         V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
         size = float(np.linalg.norm(V.max(0) - V.min(0)))
         t_ch, ref = best(lambda V=V, F=F: cholmod(V, F, 1.0), args.repeat)
-        smoother = sm.Smoother(F, len(V), 1.0)
-        saved = sm.DIRECT_MAX_VERTICES
-        try:
-            sm.DIRECT_MAX_VERTICES = len(V)      # force the factor
-            t_ldl, s_ldl = best(lambda V=V, s=smoother: s(V), args.repeat)
-            sm.DIRECT_MAX_VERTICES = -1          # force CG
-            t_cg, s_cg = best(lambda V=V, s=smoother: s(V), args.repeat)
-        finally:
-            sm.DIRECT_MAX_VERTICES = saved
-        print(f"{name:16s} {len(V):8d} {t_ch:8.3f}s {t_ldl:13.3f}s {t_cg:8.3f}s "
-              f"{np.abs(s_ldl - ref).max() / size:9.1e} {np.abs(s_cg - ref).max() / size:9.1e}")
+        direct = sm.Smoother(F, len(V), 1.0, route="direct")
+        t_ldl, s_ldl = best(lambda V=V, s=direct: s(V), args.repeat)
+        # CG from V (a fresh Smoother: what the extractor pays, its CSR pattern included) ...
+        t_cg, s_cg = best(lambda V=V, F=F: sm.Smoother(F, len(V), 1.0, route="cg")(V),
+                          args.repeat)
+        # ... and warm-started, as in an embedding step: the previous solution, V moved by
+        # white noise of 0.05 % of the size (the embedding's RMS; rougher than its steps)
+        moved = V + 5e-4 * size * np.random.default_rng(0).normal(size=V.shape)
+        warm = sm.Smoother(F, len(V), 1.0, route="cg")
+        times = []
+        for _ in range(args.repeat):
+            warm(V)
+            t = time.perf_counter()
+            s_warm = warm(moved)
+            times.append(time.perf_counter() - t)
+        t_warm = min(times)
+        err_warm = np.abs(s_warm - cholmod(moved, F, 1.0)).max() / size
+        print(f"{name:16s} {len(V):8d} {t_ch:8.3f}s {t_ldl:13.3f}s {t_cg:8.3f}s {t_warm:8.3f}s "
+              f"{np.abs(s_ldl - ref).max() / size:9.1e} {np.abs(s_cg - ref).max() / size:9.1e} "
+              f"{err_warm:9.1e}")
     return 0
 
 

@@ -14,10 +14,13 @@ from meshmark.carriers import (
     local_carrier,
     mean_shift,
     pair_fixed_point,
+    face_normals_areas,
     tail_mean,
     tail_weights,
+    vertex_areas_normals,
 )
 from meshmark.errors import MeshmarkError
+from meshmark.mesh import component_labels, surface_diagonal
 from meshmark.search import (
     LocalSearch,
     find_pairs,
@@ -33,6 +36,27 @@ def test_geometry_areas_and_normals_on_the_sphere():
     # outward: the vertex normal of a unit sphere is the position itself
     assert np.min(np.einsum("ij,ij->i", g.normal, V)) > 0.999
     assert g.diagonal == pytest.approx(2 * np.sqrt(3), rel=1e-2)
+
+
+def test_vertex_sums_are_bit_for_bit_those_of_bincount():
+    # the one-pass kernel against the numpy definition, with a degenerate face and an
+    # unreferenced vertex: the embedder's steps must not depend on which computed them
+    V, F = bumpy(sub=3)
+    V = np.vstack([V, [[9.0, 9.0, 9.0]]])          # unreferenced
+    F = F.copy()
+    F[7] = [F[7, 0], F[7, 1], F[7, 1]]              # degenerate (zero area)
+    n = len(V)
+    fn, fa = face_normals_areas(V, F)
+    area = np.bincount(F.ravel(), weights=np.repeat(fa / 3.0, 3), minlength=n)
+    vec = np.repeat(fn * fa[:, None], 3, axis=0)
+    acc = np.column_stack([np.bincount(F.ravel(), weights=vec[:, k], minlength=n)
+                           for k in range(3)])
+    a, normal, va = vertex_areas_normals(V, F, vector=True)
+    assert np.array_equal(a, area) and np.array_equal(va, acc / 3.0)
+    assert a[-1] == 0 and np.array_equal(normal[-1], np.zeros(3))
+    assert np.allclose(np.linalg.norm(normal[:-1], axis=1), 1.0)
+    labels = component_labels(F, n)
+    assert surface_diagonal(V, F, labels=labels) == surface_diagonal(V, F)
 
 
 def test_zero_area_mesh_is_refused():

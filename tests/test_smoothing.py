@@ -60,19 +60,37 @@ def test_refactoring_on_the_pattern_follows_the_moving_mesh():
         assert np.abs(sm(W) - ref).max() < 1e-10
 
 
-def test_conjugate_gradients_agree_with_the_factor(monkeypatch):
+def test_conjugate_gradients_agree_with_the_factor_also_warm_started():
     V, F = bumpy(sub=3)
-    direct = Smoother(F, len(V), 1.0)(V)
-    monkeypatch.setattr(smoothing, "DIRECT_MAX_VERTICES", 0)
-    assert np.abs(Smoother(F, len(V), 1.0)(V) - direct).max() < 1e-9 * np.abs(V).max()
+    direct = Smoother(F, len(V), 1.0, route="direct")
+    cg = Smoother(F, len(V), 1.0, route="cg")
+    assert np.abs(cg(V) - direct(V)).max() < 1e-9 * np.abs(V).max()
+    # later calls start from the previous solution: as the embedder moves the mesh step by step
+    rng = np.random.default_rng(5)
+    W = V.copy()
+    for _ in range(3):
+        W = W + 1e-3 * rng.normal(size=V.shape)
+        _, ref = reference(W, F, 1.0)
+        assert np.abs(cg(W) - ref).max() < 1e-9 * np.abs(V).max()
+    assert cg._last is not None and np.array_equal(cg._last[0], W)
 
 
 def test_conjugate_gradients_that_do_not_converge_fall_back_to_the_factor(monkeypatch):
     V, F = bumpy(sub=2)
     direct = Smoother(F, len(V), 1.0)(V)
-    monkeypatch.setattr(smoothing, "DIRECT_MAX_VERTICES", 0)
     monkeypatch.setattr(smoothing, "CG_MAX_ITERATIONS", 1)
-    assert np.abs(Smoother(F, len(V), 1.0)(V) - direct).max() < 1e-10
+    cg = Smoother(F, len(V), 1.0, route="cg")
+    assert np.abs(cg(V) - direct).max() < 1e-10
+    assert cg._solver is not None and cg._last is None   # the factor answered
+
+
+def test_the_route_follows_the_size_unless_asked():
+    V, F = icosphere(2)
+    assert Smoother(F, len(V)).route == "direct"
+    assert Smoother(F, smoothing.DIRECT_MAX_VERTICES + 1).route == "cg"
+    assert Smoother(F, len(V), route="cg").route == "cg"
+    with pytest.raises(ValueError, match="route"):
+        Smoother(F, len(V), route="fast")
 
 
 def test_a_smoother_built_for_another_mesh_is_not_used():

@@ -99,28 +99,66 @@ def face_normals_areas(V, F):
 def vertex_areas_normals(V, F, *, vector: bool = False):
     """Lumped vertex areas (n,) (eq. 2) and unit area-weighted vertex normals (n, 3); with
     ``vector`` also the vertex vector areas (n, 3), a third of the adjacent faces' vector areas."""
-    n = V.shape[0]
-    fn, fa = face_normals_areas(V, F)
-    area = np.bincount(F.ravel(), weights=np.repeat(fa / 3.0, 3), minlength=n)
-    vec = np.repeat(fn * fa[:, None], 3, axis=0)  # each face's vector area, once per corner
-    corners = F.ravel()
-    acc = np.column_stack([np.bincount(corners, weights=vec[:, k], minlength=n) for k in range(3)])
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    area, acc = _corner_sums(V, F)
     length = np.linalg.norm(acc, axis=1)
     normal = np.where(length[:, None] > 0, acc / np.where(length > 0, length, 1.0)[:, None], 0.0)
     return (area, normal, acc / 3.0) if vector else (area, normal)
 
 
-def geometry(V, F, *, cell: float | None = None) -> Geometry:
+@njit(cache=True)
+def _corner_sums(V, F):
+    """Per vertex, the sums over its corners of a third of the face area and of the face's vector
+    area ``unit normal × area`` — in one pass, in the order (and with the operations) of
+    ``np.bincount`` over ``F.ravel()`` of :func:`face_normals_areas`' values, so bit for bit the
+    same (a test compares them); the embedder computes them at every joint step."""
+    n = V.shape[0]
+    area = np.zeros(n)
+    acc = np.zeros((n, 3))
+    for f in range(F.shape[0]):
+        i, j, k = F[f, 0], F[f, 1], F[f, 2]
+        a0 = V[j, 0] - V[i, 0]
+        a1 = V[j, 1] - V[i, 1]
+        a2 = V[j, 2] - V[i, 2]
+        b0 = V[k, 0] - V[i, 0]
+        b1 = V[k, 1] - V[i, 1]
+        b2 = V[k, 2] - V[i, 2]
+        c0 = a1 * b2 - a2 * b1
+        c1 = a2 * b0 - a0 * b2
+        c2 = a0 * b1 - a1 * b0
+        dbl = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        fa = 0.5 * dbl
+        if dbl > 0:
+            v0 = c0 / dbl * fa
+            v1 = c1 / dbl * fa
+            v2 = c2 / dbl * fa
+        else:
+            v0 = 0.0
+            v1 = 0.0
+            v2 = 0.0
+        third = fa / 3.0
+        for q in (i, j, k):
+            area[q] += third
+            acc[q, 0] += v0
+            acc[q, 1] += v1
+            acc[q, 2] += v2
+    return area, acc
+
+
+def geometry(V, F, *, cell: float | None = None, labels=None) -> Geometry:
     """Compute the per-mesh data once (see :class:`Geometry`).
 
-    ``cell`` is the spatial-hash cell size (default 4 % of the diagonal).
+    ``cell`` is the spatial-hash cell size (default 4 % of the diagonal); ``labels``: the faces'
+    connected components, :func:`meshmark.mesh.component_labels`, if the caller has them (they
+    depend on F only; the embedder computes a geometry at every joint step).
     """
     V, F = check_arrays(V, F)
     area, normal, vector_area = vertex_areas_normals(V, F, vector=True)
     used = area > 0
     if not used.any():
         raise MeshmarkError("mesh has zero surface area")
-    diag = surface_diagonal(V, F, area=area)
+    diag = surface_diagonal(V, F, area=area, labels=labels)
     cell = 0.04 * diag if cell is None else float(cell)
     return Geometry(V=V, F=F, area=area, normal=normal, diagonal=diag,
                     grid=build_grid(V, area, cell), vector_area=vector_area)

@@ -59,6 +59,7 @@ import numpy as np
 
 from meshmark.carriers import Carrier, Geometry, geometry, local_carrier, pair_fixed_point
 from meshmark.histogram import BinReading, embed_bits, read_bits
+from meshmark.mesh import component_labels
 from meshmark.smoothing import Smoother, analysis_surface
 
 #: Method "joint": the global carrier counts as marked when every bin reads with this margin
@@ -215,8 +216,9 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     V0 = np.asarray(V0, dtype=np.float64)
     # one symbolic factorisation of the smoothing step for every step of every round
     smoother = Smoother(F, len(V0), smoothing)
+    labels = component_labels(F, len(V0))   # the faces' components, for every step's diagonal
     if geom0 is None:
-        geom0 = geometry(analysis_surface(V0, F, smoothing, smoother=smoother), F)
+        geom0 = geometry(analysis_surface(V0, F, smoothing, smoother=smoother), F, labels=labels)
     bin_bits = np.asarray(bin_bits)
     n_bits = bin_bits.size
     kw = dict(gamma=gamma, beta=beta, taper_start=taper_start, range_quantiles=range_quantiles)
@@ -255,7 +257,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 # alone they are not pushed (measuring them cost an analysis surface per step);
                 # their fixed points are then re-solved from the chosen ones, nearby
                 geom = geom0 if step == 0 else geometry(
-                    analysis_surface(V, F, smoothing, smoother=smoother), F)
+                    analysis_surface(V, F, smoothing, smoother=smoother), F, labels=labels)
                 cars, worst = [], []
                 for i, s in enumerate(cur):
                     car, cur[i] = measure(geom, s, **kw)

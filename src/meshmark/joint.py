@@ -37,7 +37,7 @@ from meshmark.mesh import surface_diagonal
 from meshmark.params import Params
 from meshmark.payload import to_hex
 from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
-from meshmark.regions import Progress
+from meshmark.regions import Progress, global_region
 from meshmark.search import choose_carriers, find_pairs
 from meshmark.smoothing import analysis_surface
 
@@ -66,9 +66,12 @@ def _global_measure(F, params: Params):
     """``V -> Carrier``: Cho's whole-mesh carrier exactly as method "global" measures it (its
     region, area weights, centroid and tail-mean range, :func:`meshmark.regions.analyse`)."""
     gp = global_params(params)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    referenced = np.unique(F)
 
     def measure(V):
-        (reg,) = analyse(V, F, gp)
+        # the faces are checked and their vertices sorted once, not at every joint step
+        (reg,) = global_region(np.asarray(V, dtype=np.float64), F, gp, referenced=referenced)
         return Carrier(kind="global", vertices=reg.vertices, weights=reg.weights,
                        movable=np.ones(reg.vertices.size, bool), origin=reg.centre,
                        rho_range=reg.rho_range, centre=reg.centre)

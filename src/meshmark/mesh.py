@@ -103,14 +103,22 @@ def check_arrays(
 TINY_PART = 0.01
 
 
-def surface_diagonal(V, F, *, area=None) -> float:
+def component_labels(F, n: int) -> np.ndarray:
+    """The connected component of each of ``n`` vertices, edges taken from the faces F."""
+    F = np.asarray(F)
+    return _components(n, np.concatenate([F[:, 0], F[:, 1]]),
+                       np.concatenate([F[:, 1], F[:, 2]]))[1]
+
+
+def surface_diagonal(V, F, *, area=None, labels=None) -> float:
     """Bounding-box diagonal of the surface: the vertices of the connected components that hold at
     least ``TINY_PART`` of its area (all of them when none does).
 
     The size every relative figure is measured against (carrier radii, the distortion bound).
     Unreferenced vertices are not part of the surface, and tiny parts are left out so that neither
     can rescale it: one small triangle added ten diagonals away would otherwise change the radii the
-    detector searches and hide every local carrier. ``area``: the lumped vertex areas if known.
+    detector searches and hide every local carrier. ``area``: the lumped vertex areas, ``labels``:
+    :func:`component_labels` of F, if known.
     """
     V, F = np.asarray(V, dtype=np.float64), np.asarray(F)
     if F.size == 0:
@@ -120,8 +128,8 @@ def surface_diagonal(V, F, *, area=None) -> float:
         e1, e2 = V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]
         fa = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
         area = np.bincount(F.ravel(), weights=np.repeat(fa / 3.0, 3), minlength=n)
-    _, labels = _components(n, np.concatenate([F[:, 0], F[:, 1]]),
-                            np.concatenate([F[:, 1], F[:, 2]]))
+    if labels is None:
+        labels = component_labels(F, n)
     used = np.zeros(n, bool)
     used[F.ravel()] = True
     share = np.bincount(labels, weights=area)

@@ -350,6 +350,17 @@ def _prefix(points, n: int):
                    positions=points.positions[:n], persistence=points.persistence[:n])
 
 
+def global_region(V, F, params: Params = Params(), *, referenced=None) -> tuple[Region, ...]:
+    """Cho's whole-mesh region (method "global"): every referenced vertex, its base weight, the
+    weighted centroid and norm range. ``V``, ``F`` as :func:`meshmark.mesh.check_arrays` returns
+    them; ``referenced``: ``np.unique(F)`` if the caller has it (the embedder measures the region
+    at every step on the same faces — at 537k vertices the sort alone cost 0.45 s a step)."""
+    if referenced is None:
+        referenced = np.unique(F)
+    base = _base_weights(V, F, params)
+    return _measure(V, [referenced], [-1], base, np.ones(len(V)), params)
+
+
 def analyse_partitions(V, F, params: Params = Params(), *, counts=None,
                        progress: Progress = None) -> list[tuple[Region, ...]]:
     """The regions of a mesh for several numbers of salient points (one eigen-solve).
@@ -361,8 +372,7 @@ def analyse_partitions(V, F, params: Params = Params(), *, counts=None,
     V, F = check_arrays(V, F)
     referenced = np.unique(F)
     if params.method == "global":
-        base = _base_weights(V, F, params)
-        return [_measure(V, [referenced], [-1], base, np.ones(len(V)), params)]
+        return [global_region(V, F, params, referenced=referenced)]
     S = analysis_positions(V, F, params)
     base = _base_weights(S, F, params)
     n0 = _n_regions(referenced.size, params)

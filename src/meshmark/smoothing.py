@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, prange
 
 from meshmark.mesh import check_arrays
 from meshmark.spectral import DEGENERATE_REL, SIN_FLOOR
@@ -79,18 +79,27 @@ class Smoother:
 
     The upper triangle of ``I − λQ`` has one entry per mesh edge and per vertex whatever V is
     (a cotangent that vanishes is stored as an explicit zero), so the LDLᵀ factor's structure
-    is computed at the first call and every later call refactors the values only.
+    is computed at the first call and every later call refactors the values only. On the
+    conjugate-gradient route the full symmetric matrix is gathered from those values into a
+    fixed CSR pattern, and each call starts from the previous call's solution moved by the
+    change of V (the embedder's steps move V by a fraction of a bin width).
 
     Parameters
     ----------
     F : (m, 3) int faces; n : vertex count; smoothing : λ (0: S = V).
+    route : "direct" (LDLᵀ), "cg" (:func:`_block_cg`; falls back to the factor if it does not
+        converge) or "auto": CG above ``DIRECT_MAX_VERTICES`` vertices, the factor below.
     """
 
-    def __init__(self, F, n: int, smoothing: float = 1.0):
+    def __init__(self, F, n: int, smoothing: float = 1.0, *, route: str = "auto"):
+        if route not in ("auto", "direct", "cg"):
+            raise ValueError(f"route must be 'auto', 'direct' or 'cg', not {route!r}")
         F = np.ascontiguousarray(F, dtype=np.int64)
         self.n = int(n)
         self.smoothing = float(smoothing)
         self.F = F
+        self.route = ("cg" if self.n > DIRECT_MAX_VERTICES else "direct") if route == "auto" \
+            else route
         # corner c of a face is opposite the edge (F[:, c+1], F[:, c+2])
         a = np.roll(F, -1, axis=1).ravel()
         b = np.roll(F, -2, axis=1).ravel()
@@ -108,6 +117,8 @@ class Smoother:
         self._indptr = np.searchsorted(uniq // self.n, np.arange(self.n + 1)).astype(np.int64)
         self._solver = None
         self._A = None
+        self._full = None      # CG route: (indptr, indices, source slot in the upper data)
+        self._last = None      # CG route: (V, S) of the previous call, its warm start
 
     def matrix(self, V) -> sp.csc_matrix:
         """The upper triangle of ``I − λQ(V)`` on the fixed pattern (explicit zeros kept); the same
@@ -121,6 +132,22 @@ class Smoother:
             self._A.data[:] = data
         return self._A
 
+    def _full_pattern(self):
+        """The full symmetric matrix's CSR pattern, and for each of its slots the upper slot its
+        value comes from (an upper CSC column is a lower CSR row, so each edge slot appears twice)."""
+        if self._full is None:
+            col = np.repeat(np.arange(self.n, dtype=np.int64), np.diff(self._indptr))
+            row = self._indices
+            slot = np.arange(self._nnz, dtype=np.int64)
+            off = row != col
+            r = np.concatenate([row, col[off]])
+            c = np.concatenate([col, row[off]])
+            src = np.concatenate([slot, slot[off]])
+            order = np.lexsort((c, r))
+            indptr = np.searchsorted(r[order], np.arange(self.n + 1)).astype(np.int64)
+            self._full = (indptr, c[order].astype(np.int64), src[order])
+        return self._full
+
     def __call__(self, V) -> np.ndarray:
         V, _ = check_arrays(V, self.F)
         if self.smoothing <= 0:
@@ -128,9 +155,12 @@ class Smoother:
         if V.shape[0] != self.n:
             raise ValueError(f"Smoother built for {self.n} vertices, got {V.shape[0]}")
         U = self.matrix(V)
-        if self.n > DIRECT_MAX_VERTICES:
-            S = _conjugate_gradients(U, V)
-            if S is not None:
+        if self.route == "cg":
+            indptr, indices, src = self._full_pattern()
+            X0 = V.copy() if self._last is None else self._last[1] + (V - self._last[0])
+            S, ok = _block_cg(indptr, indices, U.data[src], V, X0, CG_RTOL, CG_MAX_ITERATIONS)
+            if ok:
+                self._last = (V.copy(), S.copy())
                 return S
         import qdldl
 
@@ -146,30 +176,97 @@ class Smoother:
 #: LDLᵀ factor, whose fill grows faster than the mesh. Measured (docs/bench/smoothing.txt, all three
 #: coordinates): the refactored LDLᵀ takes 0.025 s on bunny_12942v, 0.071 s on dragon (50k) and
 #: 2.1 s on igea (134k); Jacobi-preconditioned CG to a relative residual of 1e-12 0.13 / 0.31 /
-#: 0.51 s.
+#: 0.51 s (scipy's, one coordinate at a time, from V).
 DIRECT_MAX_VERTICES = 80_000
 #: CG's relative residual; the solution then agrees with the direct one to ~1e-12 of its size
 CG_RTOL = 1e-12
 CG_MAX_ITERATIONS = 3000
 
 
-def _conjugate_gradients(U, V) -> np.ndarray | None:
-    """``A⁻¹ V`` by Jacobi-preconditioned CG per coordinate, A = U + Uᵀ − diag(U) (U its upper
-    triangle), started from V itself (S is V smoothed); ``None`` if a coordinate does not converge
-    (a mesh of extreme slivers), for the caller to factor instead."""
-    from scipy.sparse.linalg import cg
+@njit(cache=True, parallel=True)
+def _matvec3(indptr, indices, data, X, out):
+    for i in prange(X.shape[0]):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            a = data[k]
+            s0 += a * X[j, 0]
+            s1 += a * X[j, 1]
+            s2 += a * X[j, 2]
+        out[i, 0] = s0
+        out[i, 1] = s1
+        out[i, 2] = s2
 
-    d = U.diagonal()
-    A = (U + U.T).tocsr()
-    A.setdiag(d)
-    M = sp.diags(1.0 / d)
-    cols = []
-    for k in range(3):
-        x, info = cg(A, V[:, k], x0=V[:, k].copy(), rtol=CG_RTOL, maxiter=CG_MAX_ITERATIONS, M=M)
-        if info != 0:
-            return None
-        cols.append(x)
-    return np.column_stack(cols)
+
+@njit(cache=True)
+def _block_cg(indptr, indices, data, B, X0, rtol, maxiter):
+    """``A⁻¹ B`` for the three columns of B at once by Jacobi-preconditioned conjugate gradients
+    (A symmetric positive definite, full CSR), from X0: one pass over the matrix per iteration for
+    all three, each column with its own step lengths and stopping when its residual is below
+    ``rtol·|b|`` (scipy's rule), after which it is left alone. The dot products run serially, so
+    the result does not depend on the thread count. Returns ``(X, converged)``."""
+    n = B.shape[0]
+    X = X0.copy()
+    R = np.empty((n, 3))
+    Z = np.empty((n, 3))
+    P = np.empty((n, 3))
+    Q = np.empty((n, 3))
+    inv_d = np.empty(n)
+    for i in range(n):
+        d = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] == i:
+                d = data[k]
+        inv_d[i] = 1.0 / d
+    _matvec3(indptr, indices, data, X, Q)
+    bnorm = np.zeros(3)
+    rz = np.zeros(3)
+    rnorm = np.zeros(3)
+    for i in range(n):
+        for c in range(3):
+            R[i, c] = B[i, c] - Q[i, c]
+            Z[i, c] = inv_d[i] * R[i, c]
+            P[i, c] = Z[i, c]
+            bnorm[c] += B[i, c] * B[i, c]
+            rz[c] += R[i, c] * Z[i, c]
+            rnorm[c] += R[i, c] * R[i, c]
+    active = np.empty(3, dtype=np.bool_)
+    for c in range(3):
+        active[c] = np.sqrt(rnorm[c]) > rtol * np.sqrt(bnorm[c])
+    for _ in range(maxiter):
+        if not (active[0] or active[1] or active[2]):
+            return X, True
+        _matvec3(indptr, indices, data, P, Q)
+        pq = np.zeros(3)
+        for i in range(n):
+            for c in range(3):
+                pq[c] += P[i, c] * Q[i, c]
+        alpha = np.zeros(3)
+        for c in range(3):
+            if active[c]:
+                alpha[c] = rz[c] / pq[c]
+        rz_new = np.zeros(3)
+        rnorm[:] = 0.0
+        for i in range(n):
+            for c in range(3):
+                if active[c]:
+                    X[i, c] += alpha[c] * P[i, c]
+                    R[i, c] -= alpha[c] * Q[i, c]
+                    Z[i, c] = inv_d[i] * R[i, c]
+                    rz_new[c] += R[i, c] * Z[i, c]
+                    rnorm[c] += R[i, c] * R[i, c]
+        for c in range(3):
+            if active[c]:
+                if np.sqrt(rnorm[c]) <= rtol * np.sqrt(bnorm[c]):
+                    active[c] = False
+                    continue
+                beta = rz_new[c] / rz[c]
+                rz[c] = rz_new[c]
+                for i in range(n):
+                    P[i, c] = Z[i, c] + beta * P[i, c]
+    return X, not (active[0] or active[1] or active[2])
 
 
 def analysis_surface(V, F, smoothing: float = 1.0, *, smoother: Smoother | None = None
