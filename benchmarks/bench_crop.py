@@ -2,6 +2,7 @@
 
     python benchmarks/bench_crop.py [MESH ...] [--cuts 20] [--method local] [--strength A]
                                     [--jobs 2] [--seed 0] [--set FIELD=VALUE ...]
+                                    [--then noise:0.1|smooth:10|simplify:30|quantize:10]
 
 For each mesh (default: bunny_12942v, spot_9511v, elephant_12471v, bimba, casting, fandisk, dragon
 from ../shared/meshes) the mesh is marked with a random payload and key (``--method``), then for
@@ -10,7 +11,9 @@ keeping 50 % around a random vertex — ``detect`` runs on the crop of the marke
 crop of the unmarked mesh. Printed per mesh: the carriers marked, the distortion (Metro RMS and
 Hausdorff distance over the diagonal), embed and detect times; per kind: crops of the marked mesh
 detected, and crops of the unmarked mesh detected (false positives; should be 0). Meshes run in
-``--jobs`` processes.
+``--jobs`` processes. ``--then`` applies a second attack to every crop (marked and unmarked) before
+detection — what a copy that was cut *and* re-processed (noise, smoothing, decimation,
+quantization) still shows.
 """
 
 from __future__ import annotations
@@ -27,8 +30,37 @@ DEFAULT = ("bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "casting", 
 KINDS = (("plane", 0.10), ("plane", 0.30), ("plane", 0.50), ("ball", 0.50))
 
 
+#: ``--then`` attacks: name -> (function of (V, F, value, seed), label)
+THEN = {
+    "noise": (lambda V, F, a, s: _attacks().noise(V, F, a, seed=s), "noise {:g} %"),
+    "smooth": (lambda V, F, a, s: _attacks().smooth(V, F, int(a)), "{:g} smoothing steps"),
+    "simplify": (lambda V, F, a, s: _attacks().simplify(V, F, a / 100, seed=s),
+                 "simplification {:g} %"),
+    "quantize": (lambda V, F, a, s: _attacks().quantize(V, F, int(a)), "quantization {:g} bits"),
+}
+
+
+def _attacks():
+    from meshmark import attacks
+
+    return attacks
+
+
+def then_attack(spec: str | None):
+    """``"noise:0.1"`` -> ``((V, F, seed) -> (V, F), label)``; None -> (None, "")."""
+    if not spec:
+        return None, ""
+    name, _, value = spec.partition(":")
+    if name not in THEN or not value:
+        raise SystemExit(f"--then must be one of {', '.join(k + ':VALUE' for k in THEN)}, "
+                         f"not {spec!r}")
+    f, label = THEN[name]
+    a = float(value)
+    return (lambda V, F, s: f(V, F, a, s)), label.format(a)
+
+
 def run(path: str, cuts: int, method: str, strength: float | None, seed: int,
-        extra: dict | None = None) -> str:
+        extra: dict | None = None, then: str | None = None) -> str:
     from meshmark import attacks
     from meshmark.errors import MeshmarkError
     from meshmark.mesh import load_mesh
@@ -57,6 +89,7 @@ def run(path: str, cuts: int, method: str, strength: float | None, seed: int,
              f" HD {100 * sd.hausdorff / sd.diagonal:.3f} % of the diagonal; embed {t_embed:.1f} s,"
              f" detect {t_detect:.1f} s ({whole.n_regions} readings, uncut "
              f"{'detected' if whole.detected else 'NOT detected'})"]
+    second, then_label = then_attack(then)
     for kind, frac in KINDS:
         hit = fp = 0
         for k in range(cuts):
@@ -64,9 +97,14 @@ def run(path: str, cuts: int, method: str, strength: float | None, seed: int,
             crop = attacks.crop_plane if kind == "plane" else attacks.crop_ball
             W2, F2 = crop(W, F, frac, seed=s)
             V2, G2 = crop(V, F, frac, seed=s)
+            if second is not None:
+                W2, F2 = second(W2, F2, s + 1)
+                V2, G2 = second(V2, G2, s + 1)
             hit += _detected(W2, F2, bits, key, params)
             fp += _detected(V2, G2, bits, key, params)
         label = f"{kind} {int(frac * 100)}%" + (" kept" if kind == "ball" else " cut")
+        if then_label:
+            label += f", then {then_label}"
         lines.append(f"{name:16}   {label:13} detected {hit:3d}/{cuts:<3d} unmarked detected "
                      f"{fp}/{cuts}")
     return "\n".join(lines) + "\n"
@@ -91,9 +129,13 @@ def main() -> None:
     ap.add_argument("--strength", type=float, default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--then", default=None, metavar="ATTACK:VALUE",
+                    help="a second attack on every crop: noise:0.1, smooth:10, simplify:30 or "
+                         "quantize:10")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a Params field, e.g. local_separation=0.8 or local_band=0.08,0.2")
     args = ap.parse_args()
+    then_attack(args.then)  # a bad --then fails here, before any mesh is marked
     extra = {}
     for item in args.set:
         k, v = item.split("=", 1)
@@ -103,10 +145,11 @@ def main() -> None:
             extra[k] = v
     paths = [str(Path(m)) for m in args.meshes] or [str(SHARED / f"{n}.ply") for n in DEFAULT]
     print(f"method {args.method}, strength {args.strength or 'default'}, {args.cuts} crops per kind"
-          f"{', ' + ', '.join(args.set) if args.set else ''}", flush=True)
+          f"{', ' + ', '.join(args.set) if args.set else ''}"
+          f"{', then ' + then_attack(args.then)[1] if args.then else ''}", flush=True)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(run, p, args.cuts, args.method, args.strength, args.seed, extra)
-                   for p in paths]
+        futures = [pool.submit(run, p, args.cuts, args.method, args.strength, args.seed, extra,
+                               args.then) for p in paths]
         for f in futures:
             print(f.result(), end="", flush=True)
 

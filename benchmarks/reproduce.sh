@@ -36,7 +36,7 @@ run carriers python benchmarks/bench_carriers.py --cuts 5
 run search python benchmarks/bench_search.py bunny_12942v spot_9511v elephant_12471v bimba casting fandisk dragon
 run saliency python benchmarks/bench_saliency.py
 run geodesic python benchmarks/bench_geodesic.py
-run geodesic-accuracy python -m pytest -q -s -p no:cacheprovider tests/test_geodesic.py
+run geodesic-accuracy python -m pytest -q -s -n 0 -p no:cacheprovider tests/test_geodesic.py
 run metrics python benchmarks/bench_metrics.py
 run smoothing python benchmarks/bench_smoothing.py
 run scale python benchmarks/bench_scale.py --sizes bunny_12942v,dragon,igea
