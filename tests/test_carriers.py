@@ -9,12 +9,12 @@ from shapes import bumpy, icosphere
 
 from meshmark.carriers import (
     ball,
+    face_normals_areas,
     geometry,
     global_carrier,
     local_carrier,
     mean_shift,
     pair_fixed_point,
-    face_normals_areas,
     tail_mean,
     tail_weights,
     vertex_areas_normals,
