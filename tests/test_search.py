@@ -3,6 +3,7 @@ mesh), its stability checks and the embedder's choice."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -81,6 +82,21 @@ def test_choose_carriers_orders_filters_and_separates(bumpy_search):
             for b in range(a):
                 assert (np.linalg.norm(c[sel[a]] - c[sel[b]])
                         > 1.2 * min(R[sel[a]], R[sel[b]]))
+
+
+def test_the_search_reports_its_progress_counted(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    stages = []
+    c2, _, R2 = find_pairs(g, s, progress=stages.append)
+    n_r = int(np.floor(np.log(s.radius_max / s.radius_min) / np.log(s.radius_step))) + 1
+    assert stages[:n_r] == [f"radius {k}/{n_r}" for k in range(1, n_r + 1)]
+    assert re.fullmatch(r"finishing \d+ pairs on the mesh", stages[-1])
+    assert np.array_equal(R2, R)                     # listening changes nothing
+    heard = []
+    choose_carriers(g, c, p, R, s, radius_band=(0.1, 0.3), min_search_stability=1.0,
+                    progress=heard.append)
+    assert re.fullmatch(r"restarting \d+ candidates", heard[0])
+    assert any(h.startswith("searching again for") and "radius 1/" in h for h in heard[1:])
 
 
 def test_proxy_keeps_area_and_first_moment_and_ball_means():

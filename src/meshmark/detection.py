@@ -63,7 +63,7 @@ class LocalReading:
 def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
                variant: str = "mean", strength: float = 0.1, range_quantiles=(0.02, 0.9),
                smoothing: float = 1.0, min_capacity: float = 0.0,
-               geom: Geometry | None = None) -> list[LocalReading]:
+               geom: Geometry | None = None, progress=None) -> list[LocalReading]:
     """Every local carrier of the mesh (blind search on its analysis surface,
     :func:`meshmark.smoothing.analysis_surface`) and its bins, read on the real positions V.
 
@@ -71,13 +71,13 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
     embedder never marks them (it needs ``n_bits × min_bin_count``), and each reading costs
     correlation in the false-positive correction. Measured on a 10k-vertex bumpy sphere: 1534
     fixed points, of which 850 can hold 32 bits. ``geom``: the analysis-surface geometry of V, if
-    the caller has it.
+    the caller has it; ``progress(stage)`` hears the search's radii, counted.
     """
     if geom is None:
         geom = geometry(analysis_surface(V, F, smoothing), F)
     out = []
     for spec, car in local_carriers(geom, search, range_quantiles=range_quantiles,
-                                    min_capacity=min_capacity):
+                                    min_capacity=min_capacity, progress=progress):
         r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
                          strength=strength)
         out.append(LocalReading(spec, int(car.vertices.size), r))
@@ -85,10 +85,10 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
 
 
 def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02, 0.9),
-                   min_capacity: float = 0.0) -> list[tuple[CarrierSpec, Carrier]]:
+                   min_capacity: float = 0.0, progress=None) -> list[tuple[CarrierSpec, Carrier]]:
     """Every local carrier the blind search finds on ``geom`` that can be read: a norm range of
     positive width and at least ``min_capacity`` effective vertices (see :func:`read_local`)."""
-    c, p, R = find_pairs(geom, search)
+    c, p, R = find_pairs(geom, search, progress=progress)
     out = []
     for i in range(len(R)):
         car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,

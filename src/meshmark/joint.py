@@ -87,19 +87,26 @@ def _global_measure(F, params: Params):
 _JOINT_STEPS = {"eps": 0.2, "max_steps": 24}
 
 
-def _choose_local(geom, params: Params) -> list[CarrierSpec]:
+def _prefixed(progress: Progress, prefix: str):
+    """``progress`` with every stage prefixed (None stays None)."""
+    return None if progress is None else (lambda stage: progress(f"{prefix}: {stage}"))
+
+
+def _choose_local(geom, params: Params, progress: Progress = None) -> list[CarrierSpec]:
     """The local carriers to mark: stable pair fixed points of the band, separated, each holding
     the payload with a margin. Small meshes get fewer, larger carriers before they fail: when no
     carrier of the band holds the payload, the larger radii the extractor searches anyway (up to
     1.7 × the band's top) are tried — an uncut suspect still has them; a cut one, less often."""
     search = search_for(params.local_band)
-    c, p, R = find_pairs(geom, search)
+    say = _prefixed(progress, "finding local carriers")
+    c, p, R = find_pairs(geom, search, progress=say)
     lo, hi = params.local_band
     for band in ((lo, hi), (hi, search.radius_max / 1.05)):
         # a margin over what the extractor requires: the capacity moves with the mark
         sel = choose_carriers(geom, c, p, R, search, radius_band=band,
                               separation=params.local_separation, order=params.local_order,
-                              min_capacity=1.1 * params.min_capacity, min_search_stability=1.0)
+                              min_capacity=1.1 * params.min_capacity, min_search_stability=1.0,
+                              progress=say)
         specs = [CarrierSpec(c[i], p[i], float(R[i])) for i in sel]
         if specs:
             return specs
@@ -116,7 +123,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     search = search_for(params.local_band)
     if progress:
         progress("finding local carriers")
-    specs = _choose_local(geom, params)
+    specs = _choose_local(geom, params, progress)
     lo = params.local_band[0]
     diag = surface_diagonal(V0, F)
     limit = params.move_limit(diag)
@@ -147,7 +154,8 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         marked = res.V
         if progress:
             progress("verifying with the blind extractor")
-        found = _read_local(marked, F, params, geom=res.geom)
+        found = _read_local(marked, F, params, geom=res.geom,
+                            progress=_prefixed(progress, "verifying with the blind extractor"))
         ext = local_extraction(found, key, params)
         glob = extract_global(marked, F, key, params) if with_global else None
         if glob is not None:
@@ -206,14 +214,14 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     return marked, report
 
 
-def _read_local(V, F, params: Params, geom=None) -> list[LocalReading]:
+def _read_local(V, F, params: Params, geom=None, progress: Progress = None) -> list[LocalReading]:
     """Every local carrier the blind search finds and its bins (key not applied), as the
     extractor reads them: :func:`meshmark.detection.read_local` with ``params``."""
     return read_local(V, F, params.n_bits, search_for(params.local_band),
                       min_count=params.min_bin_count, variant=params.variant,
                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
                       smoothing=params.local_smoothing, min_capacity=params.min_capacity,
-                      geom=geom)
+                      geom=geom, progress=progress)
 
 
 def extract_global(V, F, key, params: Params) -> Extraction:
@@ -223,9 +231,7 @@ def extract_global(V, F, key, params: Params) -> Extraction:
 
 
 def extract_carriers(V, F, key, params: Params, progress: Progress) -> Extraction:
-    if progress:
-        progress("finding local carriers")
-    found = _read_local(V, F, params)
+    found = _read_local(V, F, params, progress=_prefixed(progress, "finding local carriers"))
     ext = local_extraction(found, key, params)
     if params.method == "joint":
         if progress:

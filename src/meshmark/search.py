@@ -89,7 +89,7 @@ def proxy_geometry(geom: Geometry, h: float) -> Geometry:
                     diagonal=geom.diagonal, grid=build_grid(C, A, 2.0 * h))
 
 
-def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
+def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, progress=None):
     """Every local-carrier geometry the extractor can read on this mesh: converged joint fixed points
     ``(c, c', R)`` of :func:`pair_fixed_point`, distinct.
 
@@ -103,6 +103,7 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
     returns 71 of the 72 stable pairs of the embedder's band that the full search finds, in 0.08–0.54
     of its time (bunny 1.2 s against 2.8 s, dragon 0.5 s against 6.5 s), and its cost per level no
     longer grows with the vertex count. ``proxy_cell = 0`` searches on the mesh itself.
+    ``progress(stage)``, if given, hears each radius of the grid and the finishing step, counted.
     Returns ``(c (m,3), c' (m,3), R (m,))``.
     """
     D = geom.diagonal
@@ -126,6 +127,8 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
 
     found_c, found_p, found_R = [], [], []
     for k in range(n_r):
+        if progress:
+            progress(f"radius {k + 1}/{n_r}")
         r = D * s.radius_min * s.radius_step ** k
         g = surface(k)
         A = fixed(k, g)
@@ -162,6 +165,8 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch()):
         key = np.round(np.column_stack([c, p]) / (1e-3 * D)).astype(np.int64)
         _, first = np.unique(key, axis=0, return_index=True)
         c, p = c[np.sort(first)], p[np.sort(first)]
+        if progress:
+            progress(f"finishing {len(c)} pairs on the mesh")
         # finish on the mesh: from a proxy fixed point, Newton converges in a few steps to the
         # mesh's own (plain shifts first would only crawl there)
         c, p, R, ok = pair_fixed_point(geom, c, p, plain=s.polish_plain,
@@ -207,7 +212,7 @@ SEARCH_PHASES = (1.12,)
 
 
 def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), *,
-                     phases=SEARCH_PHASES) -> np.ndarray:
+                     phases=SEARCH_PHASES, progress=None) -> np.ndarray:
     """Fraction of shifted searches that find each pair ``(c, R)`` again.
 
     The search's radius grid and its voxel starts are tied to the suspect's own diagonal, which a
@@ -215,7 +220,8 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
     carrier is left whole. Measured on dragon: a 10 % plane cut (diagonal × 0.982) left both marked
     carriers whole, and the search found neither — the same search with its radii scaled by 1.06
     or 1.12 found both. A carrier that :func:`find_pairs` finds whatever the phase of its grid is
-    one the extractor finds after a crop. Returns (m,) in [0, 1].
+    one the extractor finds after a crop. ``progress`` as in :func:`find_pairs`. Returns (m,) in
+    [0, 1].
     """
     c = np.asarray(c, dtype=np.float64).reshape(-1, 3)
     R = np.asarray(R, dtype=np.float64).ravel()
@@ -226,7 +232,7 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
     for f in phases:
         shifted = replace(search, radius_min=search.radius_min * f,
                           radius_max=search.radius_max * f)
-        c2, _, R2 = find_pairs(geom, shifted)
+        c2, _, R2 = find_pairs(geom, shifted, progress=progress)
         if len(R2) == 0:
             continue
         d = np.linalg.norm(c[:, None] - c2[None], axis=2) + np.abs(R[:, None] - R2[None])
@@ -237,13 +243,14 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
 def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(), *,
                     radius_band: tuple[float, float] = (0.10, 0.22), min_stability: float = 0.875,
                     separation: float = 0.5, order: str = "largest", min_capacity: float = 0.0,
-                    min_search_stability: float = 0.0):
+                    min_search_stability: float = 0.0, progress=None):
     """The embedder's choice among the pairs :func:`find_pairs` returns: radius within
     ``radius_band`` × diagonal, effective vertex count at least ``min_capacity``, stable under
     restarts (:func:`pair_stability`) and, if asked, found again by searches on shifted grids
     (:func:`search_stability` ≥ ``min_search_stability``); of these, the most that keep their
     centres at least ``separation`` × the smaller radius apart, ``order`` ("largest" or
-    "smallest" radius first) deciding among equally many. Returns indices into ``c``."""
+    "smallest" radius first) deciding among equally many. ``progress(stage)`` hears the checks,
+    counted. Returns indices into ``c``."""
     D = geom.diagonal
     ok = np.flatnonzero((R > radius_band[0] * D) & (R < radius_band[1] * D))
     if min_capacity > 0:
@@ -252,10 +259,14 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
             >= min_capacity], dtype=np.int64)
     if ok.size == 0:
         return ok
+    if progress:
+        progress(f"restarting {ok.size} candidates")
     st = pair_stability(geom, c[ok], p[ok], R[ok], search)
     ok = ok[st >= min_stability]
     if min_search_stability > 0 and ok.size:
-        ok = ok[search_stability(geom, c[ok], R[ok], search) >= min_search_stability]
+        say = None if progress is None else (
+            lambda stage, m=ok.size: progress(f"searching again for {m} candidates, {stage}"))
+        ok = ok[search_stability(geom, c[ok], R[ok], search, progress=say) >= min_search_stability]
     key = -R[ok] if order == "largest" else R[ok]
     cand = ok[np.argsort(key, kind="stable")]
     dist = np.linalg.norm(c[cand][:, None] - c[cand][None], axis=2)
