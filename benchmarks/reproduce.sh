@@ -42,4 +42,7 @@ run smoothing python benchmarks/bench_smoothing.py
 run scale python benchmarks/bench_scale.py --sizes bunny_12942v,dragon,igea
 run scale-1m python benchmarks/bench_scale.py --sizes igea4x --repeat 1 --timeout 600
 run crop python benchmarks/bench_crop.py --cuts 20 --method joint
+run crop-then-noise-0.1 python benchmarks/bench_crop.py --cuts 5 --method joint --then noise:0.1
+run crop-then-simplify-30 python benchmarks/bench_crop.py --cuts 5 --method joint --then simplify:30
+run crop-then-smooth-10 python benchmarks/bench_crop.py --cuts 5 --method joint --then smooth:10
 run batch python benchmarks/bench_batch.py --copies 40
