@@ -188,6 +188,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 damping: float = 0.7, geom0: Geometry | None = None, max_move: float | None = None,
                 global_carrier: Callable[[np.ndarray], Carrier] | None = None,
                 global_strength: float | None = None,
+                smoother: Smoother | None = None,
                 trace: list | None = None,
                 progress: Callable[[str], None] | None = None) -> LocalEmbedding:
     """Write ``bin_bits`` into every local carrier of ``specs`` jointly (module doc).
@@ -199,7 +200,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     A carrier whose bins do not all reach ``accept`` by then (its fixed point drifts, or its
     demands conflict with its neighbours') is dropped and the others are marked again from the
     original positions, so that no distortion is spent on a carrier nobody will read (``rounds``).
-    ``geom0``: the analysis-surface geometry of V0 if the caller has it (every round starts there).
+    ``geom0``: the analysis-surface geometry of V0 if the caller has it (every round starts there);
+    ``smoother``: the :class:`meshmark.smoothing.Smoother` it was computed with, to go on with.
     ``max_move``: every step is clipped to this largest vertex displacement from V0
     (:func:`clip_moves`); the following steps push the bins that clipping left short with the
     other vertices.
@@ -215,7 +217,9 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     """
     V0 = np.asarray(V0, dtype=np.float64)
     # one symbolic factorisation of the smoothing step for every step of every round
-    smoother = Smoother(F, len(V0), smoothing)
+    if smoother is None or smoother.smoothing != smoothing or smoother.n != len(V0) \
+            or not np.array_equal(smoother.F, F):
+        smoother = Smoother(F, len(V0), smoothing)
     labels = component_labels(F, len(V0))   # the faces' components, for every step's diagonal
     if geom0 is None:
         geom0 = geometry(analysis_surface(V0, F, smoothing, smoother=smoother), F, labels=labels)

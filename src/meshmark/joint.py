@@ -39,7 +39,7 @@ from meshmark.payload import to_hex
 from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
 from meshmark.regions import Progress, global_region
 from meshmark.search import choose_carriers, find_pairs
-from meshmark.smoothing import analysis_surface
+from meshmark.smoothing import Smoother, analysis_surface
 
 
 def global_params(params: Params) -> Params:
@@ -119,7 +119,9 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     extractor finds it on the marked mesh, reads no bin wrong, and detects the payload in it
     alone (the correction over all readings included)."""
     joint = params.method == "joint"
-    geom = geometry(analysis_surface(V0, F, params.local_smoothing), F)
+    # one Smoother for the first analysis surface and every step of the embedding
+    smoother = Smoother(F, len(V0), params.local_smoothing)
+    geom = geometry(analysis_surface(V0, F, params.local_smoothing, smoother=smoother), F)
     search = search_for(params.local_band)
     if progress:
         progress("finding local carriers")
@@ -148,7 +150,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
                           min_count=params.min_bin_count, variant=params.variant,
                           gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
-                          geom0=geom, global_carrier=measure_global,
+                          geom0=geom, smoother=smoother, global_carrier=measure_global,
                           global_strength=params.strength, progress=progress, max_move=limit,
                           **(_JOINT_STEPS if with_global else {}))
         marked = res.V
