@@ -3,8 +3,9 @@
 For each mesh: CHOLMOD (cholespy) factoring from scratch (what every embedding step did before),
 the LDLᵀ factor of meshmark.smoothing refactored on its fixed pattern (the route up to
 ``DIRECT_MAX_VERTICES``), and Jacobi-preconditioned CG (above it: meshmark's block CG, all three
-coordinates in one pass over the matrix) from V and warm-started from the previous solution; each
-the best of ``--repeat`` solves of all three coordinates after a warm-up, with the largest
+coordinates in one pass over the matrix) from V and warm-started from the previous solution, with
+scipy's CG (the route before, one coordinate at a time, assembly included) beside them; each the
+best of ``--repeat`` solves of all three coordinates after a warm-up, with the largest
 difference from CHOLMOD's solution relative to the surface's size. The embedder solves once per
 joint step (20–30 per embedding), the extractor once.
 
@@ -54,6 +55,16 @@ def cholmod(V, F, lam):
     return out
 
 
+def scipy_cg(V, F, lam):
+    """The CG route before session 9: scipy's cg, one coordinate at a time, from V, Jacobi."""
+    from scipy.sparse.linalg import cg
+
+    A = (sp.identity(len(V), format="csr") - lam * cotan_stiffness(V, F)).tocsr()
+    M = sp.diags(1.0 / A.diagonal())
+    return np.column_stack([cg(A, V[:, k], x0=V[:, k].copy(), rtol=sm.CG_RTOL,
+                               maxiter=sm.CG_MAX_ITERATIONS, M=M)[0] for k in range(3)])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", default="bunny_12942v,dragon,igea")
@@ -61,8 +72,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print(f"# {header()}; λ = 1 (Params.local_smoothing); best of {args.repeat} after a warm-up; "
           f"meshmark routes: LDLᵀ up to {sm.DIRECT_MAX_VERTICES} vertices, CG above")
-    print(f"{'mesh':16s} {'V':>8s} {'CHOLMOD':>9s} {'LDLᵀ refactor':>14s} {'CG':>9s} "
-          f"{'CG warm':>9s} {'LDLᵀ err':>9s} {'CG err':>9s} {'warm err':>9s}")
+    print(f"{'mesh':16s} {'V':>8s} {'CHOLMOD':>9s} {'LDLᵀ refactor':>14s} {'scipy CG':>9s} "
+          f"{'CG':>9s} {'CG warm':>9s} {'LDLᵀ err':>9s} {'CG err':>9s} {'warm err':>9s}")
     for name in args.meshes.split(","):
         mesh = load_mesh(MESHES / f"{name}.ply")
         V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
@@ -73,6 +84,7 @@ def main(argv=None) -> int:
         # CG from V (a fresh Smoother: what the extractor pays, its CSR pattern included) ...
         t_cg, s_cg = best(lambda V=V, F=F: sm.Smoother(F, len(V), 1.0, route="cg")(V),
                           args.repeat)
+        t_sci, _ = best(lambda V=V, F=F: scipy_cg(V, F, 1.0), args.repeat)
         # ... and warm-started, as in an embedding step: the previous solution, V moved by
         # white noise of 0.05 % of the size (the embedding's RMS; rougher than its steps)
         moved = V + 5e-4 * size * np.random.default_rng(0).normal(size=V.shape)
@@ -85,7 +97,8 @@ def main(argv=None) -> int:
             times.append(time.perf_counter() - t)
         t_warm = min(times)
         err_warm = np.abs(s_warm - cholmod(moved, F, 1.0)).max() / size
-        print(f"{name:16s} {len(V):8d} {t_ch:8.3f}s {t_ldl:13.3f}s {t_cg:8.3f}s {t_warm:8.3f}s "
+        print(f"{name:16s} {len(V):8d} {t_ch:8.3f}s {t_ldl:13.3f}s {t_sci:8.3f}s {t_cg:8.3f}s "
+              f"{t_warm:8.3f}s "
               f"{np.abs(s_ldl - ref).max() / size:9.1e} {np.abs(s_cg - ref).max() / size:9.1e} "
               f"{err_warm:9.1e}")
     return 0
