@@ -25,10 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from meshmark import attacks
-from meshmark.carriers import ball, geometry
+from meshmark.carriers import ball
 from meshmark.mesh import load_mesh
 from meshmark.search import LocalSearch, choose_carriers, find_pairs
 from meshmark.smoothing import analysis_surface
+from meshmark.surface import geometry
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 DEFAULT = ("bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "casting", "fandisk")

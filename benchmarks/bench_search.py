@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 
 import meshmark.search as search_mod
-from meshmark.carriers import geometry
 from meshmark.detection import search_for
 from meshmark.mesh import load_mesh
 from meshmark.params import Params
 from meshmark.smoothing import analysis_surface
+from meshmark.surface import geometry
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 EXACT = search_mod._most_separated

@@ -9,15 +9,12 @@ from shapes import bumpy, icosphere
 
 from meshmark.carriers import (
     ball,
-    face_normals_areas,
-    geometry,
     global_carrier,
     local_carrier,
     mean_shift,
     pair_fixed_point,
     tail_mean,
     tail_weights,
-    vertex_areas_normals,
 )
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import component_labels, surface_diagonal
@@ -26,6 +23,7 @@ from meshmark.search import (
     find_pairs,
     pair_stability,
 )
+from meshmark.surface import face_normals_areas, geometry, vertex_areas_normals
 
 
 def test_geometry_areas_and_normals_on_the_sphere():

@@ -11,11 +11,12 @@ from scipy.spatial.transform import Rotation
 from shapes import bumpy
 
 from meshmark import attacks
-from meshmark.carriers import ball, geometry
+from meshmark.carriers import ball
 from meshmark.detection import read_local, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params
 from meshmark.smoothing import analysis_surface
+from meshmark.surface import geometry
 from meshmark.watermark import (
     detect_arrays,
     detect_from,

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from shapes import bumpy
 
-from meshmark.carriers import geometry
 from meshmark.embedding import CarrierSpec, embed_local, measure, push, read_carrier, solve_step
 from meshmark.search import choose_carriers, find_pairs
 from meshmark.smoothing import analysis_surface
+from meshmark.surface import geometry
 
 KW = dict(gamma=1.0, beta=1.0, taper_start=0.7, range_quantiles=(0.02, 0.9))
 

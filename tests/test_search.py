@@ -11,7 +11,7 @@ import pytest
 from shapes import bumpy
 
 from meshmark import attacks
-from meshmark.carriers import ball, geometry, local_carrier, mean_shift
+from meshmark.carriers import ball, local_carrier, mean_shift
 from meshmark.search import (
     LocalSearch,
     _most_separated,
@@ -21,6 +21,7 @@ from meshmark.search import (
     proxy_geometry,
     search_stability,
 )
+from meshmark.surface import geometry
 
 
 def test_find_pairs_recovers_whole_carriers_after_a_plane_cut():

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, Geometry, geometry, local_carrier
+from meshmark.carriers import Carrier, local_carrier
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
@@ -38,6 +38,7 @@ from meshmark.payload import (
 )
 from meshmark.search import LocalSearch, find_pairs
 from meshmark.smoothing import analysis_surface
+from meshmark.surface import Geometry, geometry
 
 #: the fewest payload bits a single carrier can be detected with at a false-positive rate of 1e-6:
 #: 2^-20 ≈ 9.5e-7 (every bit read right)

@@ -57,10 +57,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meshmark.carriers import Carrier, Geometry, geometry, local_carrier, pair_fixed_point
+from meshmark.carriers import Carrier, local_carrier, pair_fixed_point
 from meshmark.histogram import BinReading, embed_bits, read_bits
 from meshmark.mesh import component_labels
 from meshmark.smoothing import Smoother, analysis_surface
+from meshmark.surface import Geometry, geometry
 
 #: Method "joint": the global carrier counts as marked when every bin reads with this margin
 #: (Cho's fixed point leaves some bins short of the full target, as the global method does;

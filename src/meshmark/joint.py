@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, geometry
+from meshmark.carriers import Carrier
 from meshmark.detection import (
     MIN_DETECTABLE_BITS,
     Detection,
@@ -40,6 +40,7 @@ from meshmark.regional import analyse, bound_note, extract_regions, read_region,
 from meshmark.regions import Progress, global_region
 from meshmark.search import choose_carriers, find_pairs
 from meshmark.smoothing import Smoother, analysis_surface
+from meshmark.surface import geometry
 
 
 def global_params(params: Params) -> Params:

@@ -15,7 +15,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import Geometry, build_grid, local_carrier, mean_shift, pair_fixed_point
+from meshmark.carriers import local_carrier, mean_shift, pair_fixed_point
+from meshmark.surface import Geometry, build_grid
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmark.carriers import geometry
 from meshmark.detection import local_carriers, search_for
 from meshmark.embedding import solve_step
 from meshmark.histogram import flatten_bins
@@ -28,6 +27,7 @@ from meshmark.mesh import check_arrays
 from meshmark.params import Params
 from meshmark.regions import analyse
 from meshmark.smoothing import analysis_surface
+from meshmark.surface import geometry
 
 
 def _carriers(V, F, params: Params):
