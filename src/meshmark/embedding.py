@@ -218,8 +218,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     """
     V0 = np.asarray(V0, dtype=np.float64)
     # one symbolic factorisation of the smoothing step for every step of every round
-    if smoother is None or smoother.smoothing != smoothing or smoother.n != len(V0) \
-            or not np.array_equal(smoother.F, F):
+    if smoother is None or not smoother.serves(F, len(V0), smoothing):
         smoother = Smoother(F, len(V0), smoothing)
     labels = component_labels(F, len(V0))   # the faces' components, for every step's diagonal
     if geom0 is None:

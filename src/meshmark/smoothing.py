@@ -120,6 +120,10 @@ class Smoother:
         self._full = None      # CG route: (indptr, indices, source slot in the upper data)
         self._last = None      # CG route: (V, S) of the previous call, its warm start
 
+    def serves(self, F, n: int, smoothing: float) -> bool:
+        """Whether this Smoother was built for these faces, vertex count and λ."""
+        return self.smoothing == smoothing and self.n == n and np.array_equal(self.F, F)
+
     def matrix(self, V) -> sp.csc_matrix:
         """The upper triangle of ``I − λQ(V)`` on the fixed pattern (explicit zeros kept); the same
         matrix object every call, its values overwritten (building a new one cost more than the
@@ -174,9 +178,9 @@ class Smoother:
 
 #: Above this many vertices the smoothing step is solved by conjugate gradients instead of the
 #: LDLᵀ factor, whose fill grows faster than the mesh. Measured (docs/bench/smoothing.txt, all three
-#: coordinates): the refactored LDLᵀ takes 0.025 s on bunny_12942v, 0.071 s on dragon (50k) and
-#: 2.1 s on igea (134k); Jacobi-preconditioned CG to a relative residual of 1e-12 0.13 / 0.31 /
-#: 0.51 s (scipy's, one coordinate at a time, from V).
+#: coordinates, 2026-12-17): the refactored LDLᵀ takes 0.016 s on bunny_12942v, 0.043 s on dragon
+#: (50k) and 1.23 s on igea (134k); the block CG to a relative residual of 1e-12 0.066 / 0.27 /
+#: 0.37 s.
 DIRECT_MAX_VERTICES = 80_000
 #: CG's relative residual; the solution then agrees with the direct one to ~1e-12 of its size
 CG_RTOL = 1e-12
@@ -290,7 +294,6 @@ def analysis_surface(V, F, smoothing: float = 1.0, *, smoother: Smoother | None 
     V, F = check_arrays(V, F)
     if smoothing <= 0:
         return V
-    if smoother is None or smoother.smoothing != smoothing or smoother.n != V.shape[0] \
-            or not np.array_equal(smoother.F, F):
+    if smoother is None or not smoother.serves(F, V.shape[0], smoothing):
         smoother = Smoother(F, V.shape[0], smoothing)  # not built for these faces
     return smoother(V)
