@@ -1,6 +1,6 @@
 """Does the mark survive cropping? Detection after random plane cuts and ball crops, marked and unmarked.
 
-    python benchmarks/bench_crop.py [MESH ...] [--cuts 20] [--method local] [--strength A]
+    python benchmarks/bench_crop.py [MESH ...] [--cuts 20] [--method joint] [--strength A]
                                     [--jobs 2] [--seed 0] [--set FIELD=VALUE ...]
                                     [--then noise:0.1|smooth:10|simplify:30|quantize:10]
 
@@ -10,7 +10,9 @@ from ../shared/meshes) the mesh is marked with a random payload and key (``--met
 keeping 50 % around a random vertex — ``detect`` runs on the crop of the marked mesh and on the same
 crop of the unmarked mesh. Printed per mesh: the carriers marked, the distortion (Metro RMS and
 Hausdorff distance over the diagonal), embed and detect times; per kind: crops of the marked mesh
-detected, and crops of the unmarked mesh detected (false positives; should be 0). Meshes run in
+detected, and crops of the unmarked mesh detected (false positives; should be 0) — and, in
+brackets, the same two counts decided by eq. 15's correlation alone on the same readings (the
+detector adds the margin test, :func:`meshmark.detection.margin_tail`). Meshes run in
 ``--jobs`` processes. ``--then`` applies a second attack to every crop (marked and unmarked) before
 detection — what a copy that was cut *and* re-processed (noise, smoothing, decimation,
 quantization) still shows.
@@ -91,7 +93,7 @@ def run(path: str, cuts: int, method: str, strength: float | None, seed: int,
              f"{'detected' if whole.detected else 'NOT detected'})"]
     second, then_label = then_attack(then)
     for kind, frac in KINDS:
-        hit = fp = 0
+        hit = fp = hit_corr = fp_corr = 0
         for k in range(cuts):
             s = seed + 1000 * k + int(100 * frac)
             crop = attacks.crop_plane if kind == "plane" else attacks.crop_ball
@@ -100,32 +102,49 @@ def run(path: str, cuts: int, method: str, strength: float | None, seed: int,
             if second is not None:
                 W2, F2 = second(W2, F2, s + 1)
                 V2, G2 = second(V2, G2, s + 1)
-            hit += _detected(W2, F2, bits, key, params)
-            fp += _detected(V2, G2, bits, key, params)
+            d, d_corr = _detected(W2, F2, bits, key, params)
+            u, u_corr = _detected(V2, G2, bits, key, params)
+            hit, hit_corr, fp, fp_corr = hit + d, hit_corr + d_corr, fp + u, fp_corr + u_corr
         label = f"{kind} {int(frac * 100)}%" + (" kept" if kind == "ball" else " cut")
         if then_label:
             label += f", then {then_label}"
         lines.append(f"{name:16}   {label:13} detected {hit:3d}/{cuts:<3d} unmarked detected "
-                     f"{fp}/{cuts}")
+                     f"{fp}/{cuts}   (eq. 15 alone: {hit_corr}/{cuts}, unmarked {fp_corr}/{cuts})")
     return "\n".join(lines) + "\n"
 
 
-def _detected(V, F, bits, key, params) -> bool:
-    """detect, with a crop too small to read counted as not detected."""
+def _detected(V, F, bits, key, params) -> tuple[bool, bool]:
+    """detect, with a crop too small to read counted as not detected: (the detector's decision,
+    the decision of eq. 15's correlation alone, without the margin test, on the same readings)."""
     from meshmark.errors import MeshmarkError
+    from meshmark.payload import familywise
     from meshmark.watermark import detect_arrays
 
     try:
-        return detect_arrays(V, F, bits, key=key, params=params).detected
+        det = detect_arrays(V, F, bits, key=key, params=params)
     except MeshmarkError:
-        return False
+        return False, False
+    n = max(det.n_regions, 1)
+    alone = any(familywise(r.p_correlation, n) <= params.false_positive_rate for r in det.regions)
+    return det.detected, alone
+
+
+def mesh_path(name: str) -> str:
+    """A mesh file, or the name of one in ../shared/meshes (``bunny_12942v``); one-line exit if
+    neither exists."""
+    if Path(name).is_file():
+        return name
+    if (SHARED / f"{name}.ply").is_file():
+        return str(SHARED / f"{name}.ply")
+    raise SystemExit(f"no mesh file {name!r} (nor {name}.ply in {SHARED})")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("meshes", nargs="*")
     ap.add_argument("--cuts", type=int, default=20)
-    ap.add_argument("--method", default="local")
+    ap.add_argument("--method", default="joint",
+                    help="joint (the default method), local, salient or global")
     ap.add_argument("--strength", type=float, default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
@@ -143,7 +162,7 @@ def main() -> None:
             extra[k] = tuple(float(x) for x in v.split(",")) if "," in v else float(v)
         except ValueError:
             extra[k] = v
-    paths = [str(Path(m)) for m in args.meshes] or [str(SHARED / f"{n}.ply") for n in DEFAULT]
+    paths = [mesh_path(m) for m in args.meshes] or [str(SHARED / f"{n}.ply") for n in DEFAULT]
     print(f"method {args.method}, strength {args.strength or 'default'}, {args.cuts} crops per kind"
           f"{', ' + ', '.join(args.set) if args.set else ''}"
           f"{', then ' + then_attack(args.then)[1] if args.then else ''}", flush=True)

@@ -19,6 +19,7 @@ tens (threshold ≈ 0.66).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from math import comb
 
 import numpy as np
 
@@ -149,6 +150,7 @@ class Extraction:
     regions: tuple[RegionBits, ...]
     consensus: np.ndarray     # (N,) int8, soft majority vote over regions
     consensus_erased: np.ndarray  # (N,) bool: no region could read this bit (reported as 0)
+    keyed: bool = False       # a secret key masked the bits: the margin test applies (detect_from)
 
     @property
     def consensus_hex(self) -> str:
@@ -183,6 +185,8 @@ class RegionDetection:
     kind: str = "region"
     centre: tuple | None = None   # a local carrier's ball, in the suspect's coordinates
     radius: float | None = None
+    p_correlation: float = 1.0    # the tail of eq. 15's correlation alone
+    p_margin: float | None = None  # the tail of the margin test alone (keyed extractions)
 
 
 @dataclass(frozen=True)
@@ -204,11 +208,71 @@ class Detection:
         return d
 
 
+#: The margin test's weights: |margin| in steps of 1/MARGIN_STEPS of the embedding target, capped at
+#: MARGIN_CAP targets (one bin far out cannot outweigh many; marked bins sit at ≥ 0.95).
+MARGIN_STEPS = 8
+MARGIN_CAP = 2.0
+
+
+def margin_weights(margin, erased) -> np.ndarray:
+    """The margin test's integer weight per bit: ``round(MARGIN_STEPS·|margin|)``, capped at
+    ``MARGIN_STEPS·MARGIN_CAP``; 0 for erasures."""
+    w = np.minimum(np.round(MARGIN_STEPS * np.abs(np.asarray(margin, dtype=np.float64))),
+                   MARGIN_STEPS * MARGIN_CAP)
+    return np.where(np.asarray(erased, dtype=bool), 0, w).astype(np.int64)
+
+
+def sign_flip_tail(weights, t: int) -> float:
+    """``P(Σ ε_k w_k ≥ t)`` for independent fair signs ε_k = ±1 and non-negative integer weights:
+    exact, by convolving one binomial per distinct weight (the sum takes ≤ 2·Σw + 1 values)."""
+    w = np.asarray(weights, dtype=np.int64)
+    w = w[w > 0]
+    total = int(w.sum())
+    if total == 0:
+        return 1.0 if t <= 0 else 0.0
+    # Σ ε_k w_k = 2·Σ_{ε_k=+1} w_k − total: the distribution of the positive part, over 0..total
+    dist = np.zeros(total + 1)
+    dist[0] = 1.0
+    for value, count in zip(*np.unique(w, return_counts=True), strict=True):
+        # the sum of `count` fair {0, value} draws, spread at multiples of value
+        value, count = int(value), int(count)
+        binom = np.zeros(value * count + 1)
+        binom[::value] = [comb(count, i) / 2.0 ** count for i in range(count + 1)]
+        dist = np.convolve(dist, binom)[: total + 1]
+    # positive part s gives Σ ε w = 2s − total ≥ t  ⇔  s ≥ (t + total) / 2
+    s0 = int(np.ceil((t + total) / 2.0))
+    return float(min(1.0, dist[max(s0, 0):].sum())) if s0 <= total else 0.0
+
+
+def margin_tail(bits, margin, erased) -> float:
+    """The margin test of one reading (payload order, key undone): ``T = Σ_k s_k w_k``, s_k = +1
+    where the margin's sign reads the payload bit, w_k its :func:`margin_weights`; the exact tail
+    ``P(T' ≥ T)`` with every s_k a fair coin.
+
+    Why: eq. 15 counts every read bit alike, so a bin an attack left at the decision level weighs as
+    much as one still at its target. Weighting each agreement by the bin's margin is the
+    log-likelihood ratio of a bit read through Gaussian noise (linear in the margin), so it keeps
+    the evidence that smoothing or noise after a crop leaves. The null is exact whenever the
+    payload's bits, as compared, are fair coins given the reading — true under a secret key, whose
+    HMAC mask is XORed into every bit before embedding, on an unmarked mesh or under a wrong key,
+    whatever the payload. Without a key a chosen payload (say all ones but one) against an unmarked
+    region reading unbalanced bits would break it, so :func:`detect_from` uses it only for keyed
+    extractions.
+    """
+    bits = np.asarray(bits, dtype=np.int64)
+    m = np.asarray(margin, dtype=np.float64)
+    w = margin_weights(m, erased)
+    agree = np.where((m > 0) == (bits == 1), 1, -1)
+    return sign_flip_tail(w, int((agree * w).sum()))
+
+
 def detect_from(extraction: Extraction, payload, params: Params = Params()) -> Detection:
     """Decide whether an extraction carries ``payload`` (eq. 15 with a stated false-positive rate).
 
     A region is detected when, corrected for the number of regions read, the chance that an unmarked
-    mesh has any region correlating as well is at most ``params.false_positive_rate``.
+    mesh has any region scoring as well is at most ``params.false_positive_rate``. Each region's
+    p-value: the exact tail of its correlation (eq. 15); for a keyed extraction the smaller of that
+    and the tail of the margin test (:func:`margin_tail`), doubled (Bonferroni over the two tests).
     """
     bits = payload_bits(payload, params)
     n_regions = max(len(extraction.regions), 1)
@@ -223,14 +287,19 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
         # region can read very unbalanced bits (say 60 ones), against which a random payload
         # correlates far more often than fair reads would. The larger p-value is used.
         m1 = int(r.bits[keep].sum())
-        p = max(null_tail_probability(corr, n1, n0),
-                null_tail_probability(corr, m1, int(keep.sum()) - m1)) if keep.any() else 1.0
+        p_corr = max(null_tail_probability(corr, n1, n0),
+                     null_tail_probability(corr, m1, int(keep.sum()) - m1)) if keep.any() else 1.0
+        p, p_margin = p_corr, None
+        if extraction.keyed:
+            p_margin = margin_tail(bits, r.margin, r.erased)
+            p = min(1.0, 2.0 * min(p_corr, p_margin))
         best_p = min(best_p, p)
         out.append(RegionDetection(
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
             erasures=r.erasures, correlation=corr, p_value=p,
             detected=familywise(p, n_regions) <= params.false_positive_rate, partition=r.partition,
-            kind=r.kind, centre=r.centre, radius=r.radius,
+            kind=r.kind, centre=r.centre, radius=r.radius, p_correlation=p_corr,
+            p_margin=p_margin,
         ))
     n1 = int(bits.sum())
     tau = threshold(n1, params.n_bits - n1, n_regions, params.false_positive_rate)
@@ -268,7 +337,7 @@ def local_extraction(found, key, params: Params) -> Extraction:
                               erased=erased, margin=margin, kind="local",
                               centre=tuple(map(float, f.spec.centre)), radius=float(f.spec.radius)))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
-                      **_consensus(out, params.n_bits))
+                      keyed=key is not None, **_consensus(out, params.n_bits))
 
 
 def mark_energy(r: RegionBits) -> float:
@@ -300,4 +369,5 @@ def merge_extractions(method: str, glob: Extraction, local: Extraction) -> Extra
     over all of them (:func:`detect_from`)."""
     regions = [replace(r, id=i) for i, r in enumerate((*glob.regions, *local.regions))]
     return Extraction(method=method, n_bits=glob.n_bits, regions=tuple(regions),
+                      keyed=glob.keyed and local.keyed,
                       **_consensus(regions, glob.n_bits, always=range(len(glob.regions))))

@@ -283,7 +283,8 @@ def extract_regions(V, F, key, params: Params, progress: Progress = None) -> Ext
                                   n_vertices=int(reg.vertices.size), bits=bits, erased=erased,
                                   margin=margin, partition=part))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
-                      consensus=(votes > 0).astype(np.int8), consensus_erased=~seen)
+                      consensus=(votes > 0).astype(np.int8), consensus_erased=~seen,
+                      keyed=key is not None)
 
 
 def whole_capacity(V, F, params: Params) -> float:
