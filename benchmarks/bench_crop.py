@@ -117,7 +117,7 @@ def _detected(V, F, bits, key, params) -> tuple[bool, bool]:
     """detect, with a crop too small to read counted as not detected: (the detector's decision,
     the decision of eq. 15's correlation alone, without the margin test, on the same readings)."""
     from meshmark.errors import MeshmarkError
-    from meshmark.payload import familywise
+    from meshmark.statistics import familywise
     from meshmark.watermark import detect_arrays
 
     try:

@@ -12,14 +12,7 @@ from shapes import bumpy
 
 from meshmark import attacks
 from meshmark.carriers import ball
-from meshmark.detection import (
-    Extraction,
-    RegionBits,
-    margin_tail,
-    read_local,
-    search_for,
-    sign_flip_tail,
-)
+from meshmark.detection import Extraction, RegionBits, read_local, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params
 from meshmark.smoothing import analysis_surface
@@ -175,36 +168,6 @@ def test_margin_tails_of_unmarked_readings_are_exact_under_random_keys(unmarked_
     assert p.size >= 20 * 100 and np.all((p > 0) & (p <= 1))
     for q in (0.01, 0.05, 0.2):
         assert (p <= q).mean() <= 1.5 * q + 0.01, (q, (p <= q).mean())
-
-
-def test_sign_flip_tail_is_exact():
-    # against enumerating all 2^n sign patterns
-    import itertools
-
-    rng = np.random.default_rng(7)
-    for _ in range(25):
-        w = rng.integers(0, 7, rng.integers(1, 11))
-        t = int(rng.integers(-25, 25))
-        signs = np.array(list(itertools.product([-1, 1], repeat=w.size)))
-        assert sign_flip_tail(w, t) == pytest.approx(((signs * w).sum(1) >= t).mean(), abs=1e-15)
-    assert sign_flip_tail([16] * 64, 16 * 64) == 2.0 ** -64
-    assert sign_flip_tail([], 0) == 1.0 and sign_flip_tail([0, 0], 1) == 0.0
-
-
-def test_margin_tail_weights_bins_by_their_margin():
-    bits = np.random.default_rng(8).integers(0, 2, 64)
-    sign = np.where(bits == 1, 1.0, -1.0)
-    none = np.zeros(64, bool)
-    assert margin_tail(bits, sign, none) == 2.0 ** -64          # every bin at its target
-    assert margin_tail(bits, -sign, none) == 1.0                # every bin the other way
-    # the same 40 of 64 bits right: decisive when the 24 wrong ones sit near the decision level
-    # (as smoothing leaves them), not when they are as far out as the right ones
-    m = sign.copy()
-    m[:24] *= -0.1
-    strong = margin_tail(bits, m, none)
-    m[:24] = -sign[:24]
-    assert strong < 1e-9 and margin_tail(bits, m, none) > 1e-2
-    assert margin_tail(bits, m, np.ones(64, bool)) == 1.0      # erased bins count nothing
 
 
 def _one_reading(bits, margin, keyed: bool) -> Extraction:

@@ -16,8 +16,9 @@ from shapes import icosphere
 
 from meshmark.detection import Extraction, RegionBits, detect_from
 from meshmark.params import Params
-from meshmark.payload import key_fingerprint, threshold
+from meshmark.payload import key_fingerprint
 from meshmark.report import GLOBAL_TINT, GREY, PALETTE, carrier_colours, evidence_report, null_tail_svg
+from meshmark.statistics import threshold
 
 N = 64
 BITS = np.random.default_rng(3).integers(0, 2, N).astype(np.int8)

@@ -11,7 +11,8 @@ from meshmark.errors import MeshmarkError
 from meshmark.mesh import load_mesh, save_mesh
 from meshmark.metrics import surface_distances
 from meshmark.params import Params
-from meshmark.payload import correlation, parse_hex, threshold, unscramble
+from meshmark.payload import parse_hex, unscramble
+from meshmark.statistics import correlation, threshold
 from meshmark.watermark import detect_from, embed, embed_arrays, extract, extract_arrays
 
 MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"

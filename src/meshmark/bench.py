@@ -17,7 +17,7 @@ Settings the paper does not give, stated here and in RESULTS.md:
 * Payload: 64 random bits (seeded); no key (the paper's plain method); strength: the default of
   :class:`meshmark.params.Params`.
 * "Detected region": a region whose correlation is significant at a whole-mesh false-positive rate of
-  1e-6 (see :mod:`meshmark.payload`); Table II reports the maximum region correlation.
+  1e-6 (see :mod:`meshmark.statistics`); Table II reports the maximum region correlation.
 * The attack seeds and payloads are fixed (``--seed``), so two runs give the same tables.
 """
 

@@ -1,8 +1,9 @@
 """Detection: reading carriers blind, and deciding whether a payload is there.
 
 Two halves. The decision, for every method: :class:`Extraction` (what each region or carrier reads,
-key undone) → :func:`detect_from` (eq. 15 per reading, the exact null tail of
-:mod:`meshmark.payload`, Šidák over every reading, the stated false-positive rate) → :class:`Detection`.
+key undone) → :func:`detect_from` (eq. 15 per reading and, under a key, the margin test, with the
+exact null tails of :mod:`meshmark.statistics`, Šidák over every reading, the stated false-positive
+rate) → :class:`Detection`.
 The reading of local carriers (method ``local``):
 
 The extractor does not know where the embedder put its carriers, nor at what scale: it enumerates
@@ -19,7 +20,6 @@ tens (threshold ≈ 0.66).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from math import comb
 
 import numpy as np
 
@@ -28,17 +28,16 @@ from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
 from meshmark.params import Params
-from meshmark.payload import (
-    correlation,
-    familywise,
-    key_schedule,
-    null_tail_probability,
-    threshold,
-    to_hex,
-    unscramble,
-)
+from meshmark.payload import key_schedule, to_hex, unscramble
 from meshmark.search import LocalSearch, find_pairs
 from meshmark.smoothing import analysis_surface
+from meshmark.statistics import (
+    correlation,
+    familywise,
+    margin_tail,
+    null_tail_probability,
+    threshold,
+)
 from meshmark.surface import Geometry, geometry
 
 #: the fewest payload bits a single carrier can be detected with at a false-positive rate of 1e-6:
@@ -206,64 +205,6 @@ class Detection:
             "false_positive_probability", "consensus")}
         d["regions"] = [r.__dict__.copy() for r in self.regions]
         return d
-
-
-#: The margin test's weights: |margin| in steps of 1/MARGIN_STEPS of the embedding target, capped at
-#: MARGIN_CAP targets (one bin far out cannot outweigh many; marked bins sit at ≥ 0.95).
-MARGIN_STEPS = 8
-MARGIN_CAP = 2.0
-
-
-def margin_weights(margin, erased) -> np.ndarray:
-    """The margin test's integer weight per bit: ``round(MARGIN_STEPS·|margin|)``, capped at
-    ``MARGIN_STEPS·MARGIN_CAP``; 0 for erasures."""
-    w = np.minimum(np.round(MARGIN_STEPS * np.abs(np.asarray(margin, dtype=np.float64))),
-                   MARGIN_STEPS * MARGIN_CAP)
-    return np.where(np.asarray(erased, dtype=bool), 0, w).astype(np.int64)
-
-
-def sign_flip_tail(weights, t: int) -> float:
-    """``P(Σ ε_k w_k ≥ t)`` for independent fair signs ε_k = ±1 and non-negative integer weights:
-    exact, by convolving one binomial per distinct weight (the sum takes ≤ 2·Σw + 1 values)."""
-    w = np.asarray(weights, dtype=np.int64)
-    w = w[w > 0]
-    total = int(w.sum())
-    if total == 0:
-        return 1.0 if t <= 0 else 0.0
-    # Σ ε_k w_k = 2·Σ_{ε_k=+1} w_k − total: the distribution of the positive part, over 0..total
-    dist = np.zeros(total + 1)
-    dist[0] = 1.0
-    for value, count in zip(*np.unique(w, return_counts=True), strict=True):
-        # the sum of `count` fair {0, value} draws, spread at multiples of value
-        value, count = int(value), int(count)
-        binom = np.zeros(value * count + 1)
-        binom[::value] = [comb(count, i) / 2.0 ** count for i in range(count + 1)]
-        dist = np.convolve(dist, binom)[: total + 1]
-    # positive part s gives Σ ε w = 2s − total ≥ t  ⇔  s ≥ (t + total) / 2
-    s0 = int(np.ceil((t + total) / 2.0))
-    return float(min(1.0, dist[max(s0, 0):].sum())) if s0 <= total else 0.0
-
-
-def margin_tail(bits, margin, erased) -> float:
-    """The margin test of one reading (payload order, key undone): ``T = Σ_k s_k w_k``, s_k = +1
-    where the margin's sign reads the payload bit, w_k its :func:`margin_weights`; the exact tail
-    ``P(T' ≥ T)`` with every s_k a fair coin.
-
-    Why: eq. 15 counts every read bit alike, so a bin an attack left at the decision level weighs as
-    much as one still at its target. Weighting each agreement by the bin's margin is the
-    log-likelihood ratio of a bit read through Gaussian noise (linear in the margin), so it keeps
-    the evidence that smoothing or noise after a crop leaves. The null is exact whenever the
-    payload's bits, as compared, are fair coins given the reading — true under a secret key, whose
-    HMAC mask is XORed into every bit before embedding, on an unmarked mesh or under a wrong key,
-    whatever the payload. Without a key a chosen payload (say all ones but one) against an unmarked
-    region reading unbalanced bits would break it, so :func:`detect_from` uses it only for keyed
-    extractions.
-    """
-    bits = np.asarray(bits, dtype=np.int64)
-    m = np.asarray(margin, dtype=np.float64)
-    w = margin_weights(m, erased)
-    agree = np.where((m > 0) == (bits == 1), 1, -1)
-    return sign_flip_tail(w, int((agree * w).sum()))
 
 
 def detect_from(extraction: Extraction, payload, params: Params = Params()) -> Detection:

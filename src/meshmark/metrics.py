@@ -15,7 +15,7 @@ import numpy as np
 
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import check_arrays
-from meshmark.payload import (  # eq. 15, one implementation for detection and metrics
+from meshmark.statistics import (  # eq. 15, one implementation for detection and metrics
     check_bit_vectors,
     correlation,
 )

@@ -1,4 +1,4 @@
-"""Payloads, keys and the detection statistic (the paper's eq. 15), independent of meshes.
+"""Payloads and keys, independent of meshes.
 
 * A payload is N bits (default 64), given as hex (N/4 digits) or as a short UTF-8 message (at most N/8
   bytes, zero-padded). Bit i of the payload is bit i of the big-endian number the hex spells.
@@ -6,23 +6,15 @@
   payload bits to histogram bins. With no key both are the identity: the paper's plain method. With a
   wrong key, extraction un-permutes and un-masks with the wrong schedule, so the recovered bits are
   independent of the payload — chance.
-* Detection: per region, the correlation of eq. 15 between payload and extracted bits over the bins that
-  were read (erasures left out). Under the null hypothesis (an unmarked mesh, or a wrong key) the extracted
-  bits are independent fair coins; the tail probability of the correlation is computed *exactly* by
-  enumerating the number of ones read among the payload's ones and among its zeros (two independent
-  binomials). Without a key an unmarked mesh need not read fair coins, so the watermark module also
-  takes the tail with the roles swapped (payload fair, reads given) and uses the larger. A region counts
-  as detected when, Šidák-corrected for the number of regions read, the chance that any region of an
-  unmarked mesh scores as high is at most ``false_positive_rate`` (default 1e-6).
+
+The detection statistic (eq. 15) and its exact null are :mod:`meshmark.statistics`.
 """
 
 from __future__ import annotations
 
 import hashlib
 import hmac
-import math
 import re
-from functools import lru_cache
 
 import numpy as np
 
@@ -120,90 +112,3 @@ def unscramble(bin_values, key: str | None, *, signed: bool = False) -> np.ndarr
     if signed:
         return np.where(mask == 1, -out, out)
     return (out ^ mask).astype(np.int8)
-
-
-def check_bit_vectors(w, w_read, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Two non-empty, equally long, finite vectors as float64 (one-line error naming ``name``)."""
-    a = np.asarray(w, dtype=np.float64).reshape(-1)
-    b = np.asarray(w_read, dtype=np.float64).reshape(-1)
-    if a.size == 0 or a.shape != b.shape:
-        raise MeshmarkError(
-            f"{name} needs two non-empty bit vectors of equal length, got {a.size} and {b.size}"
-        )
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        raise MeshmarkError(f"{name}: bit vectors contain NaN or infinite values")
-    return a, b
-
-
-def correlation(w, w_read) -> float:
-    """Correlation between embedded and extracted bits (eq. 15), in [−1, 1].
-
-    corr = Σ (w_n − w̄)(w'_n − w̄') / sqrt(Σ (w_n − w̄)² · Σ (w'_n − w̄')²)
-
-    Zero variance: if either vector is constant, eq. 15 is 0/0 and the result is **0.0**, even when both
-    are the same constant: a constant vector says nothing about which bits were embedded, so a detector
-    must not reward it (an extractor that always read all ones would otherwise "detect" an all-ones
-    payload), and 0 is what a random guess scores. :func:`null_tail` uses the same rule.
-    """
-    a, b = check_bit_vectors(w, w_read, "correlation")
-    da, db = a - a.mean(), b - b.mean()
-    saa, sbb = float(da @ da), float(db @ db)
-    # relative tolerance: the floating-point residue of a constant vector is not variance
-    if saa <= 1e-24 * max(1.0, float(np.abs(a).max())) ** 2 * a.size or \
-            sbb <= 1e-24 * max(1.0, float(np.abs(b).max())) ** 2 * b.size:
-        return 0.0
-    return float(np.clip(float(da @ db) / np.sqrt(saa * sbb), -1.0, 1.0))
-
-
-def _fair_binomial(n: int) -> np.ndarray:
-    """P(k heads in n fair tosses), k = 0..n: exact integers divided once (correctly rounded even
-    where the float binomial coefficient would overflow). scipy.stats is not imported for this:
-    importing it took longer than a whole detection's reading (issue 9)."""
-    return np.array([math.comb(n, k) / (1 << n) for k in range(n + 1)])
-
-
-@lru_cache(maxsize=256)
-def null_tail(n1: int, n0: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sorted attainable correlations and P(corr >= value) for random fair bits, payload with n1 ones
-    and n0 zeros. Enumerates a ones read among the n1 and b among the n0 (independent binomials)."""
-    a = np.arange(n1 + 1)[:, None]
-    b = np.arange(n0 + 1)[None, :]
-    n, m = n1 + n0, a + b
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = (n * a - n1 * m) / np.sqrt(float(n1) * n0 * m * (n - m))
-    # The guard of `correlation`: a constant read vector (m = 0 or n) or a constant payload scores 0.
-    corr = np.where((m == 0) | (m == n) | (n1 == 0) | (n0 == 0), 0.0, corr)
-    prob = _fair_binomial(n1)[:, None] * _fair_binomial(n0)[None, :]
-    corr, prob = np.round(corr.ravel(), 12), prob.ravel()
-    order = np.argsort(corr)
-    corr, prob = corr[order], prob[order]
-    values, start = np.unique(corr, return_index=True)
-    mass = np.add.reduceat(prob, start)
-    tail = np.cumsum(mass[::-1])[::-1]
-    return values, np.minimum(tail, 1.0)
-
-
-def null_tail_probability(corr: float, n1: int, n0: int) -> float:
-    """P(correlation >= corr) for independent fair bits against a payload with n1 ones, n0 zeros."""
-    if n1 + n0 == 0:
-        return 1.0
-    values, tail = null_tail(int(n1), int(n0))
-    i = np.searchsorted(values, round(float(corr), 12) - 1e-12, side="left")
-    return float(tail[i]) if i < tail.size else 0.0
-
-
-def familywise(p: float, n_regions: int) -> float:
-    """Chance that at least one of ``n_regions`` independent regions reaches a level each has
-    probability ``p`` of reaching (Šidák)."""
-    n_regions = max(int(n_regions), 1)
-    return float(-np.expm1(n_regions * np.log1p(-min(p, 1.0)))) if p < 1.0 else 1.0
-
-
-def threshold(n1: int, n0: int, n_regions: int, false_positive_rate: float = 1e-6) -> float:
-    """Smallest attainable correlation τ with familywise(P(corr >= τ), n_regions) <= rate.
-
-    Returns ``inf`` when no correlation is rare enough (too few bits read).
-    """
-    values, tail = null_tail(int(n1), int(n0))
-    ok = np.flatnonzero([familywise(p, n_regions) <= false_positive_rate for p in tail])
-    return float(values[ok[0]]) if ok.size else float("inf")

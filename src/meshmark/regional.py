@@ -54,7 +54,7 @@ regions, centres and norm ranges the embedder used, to a fraction of a bin width
 * **Regions too small** for ``n_bits × min_bin_count`` effective vertices are not marked (and
   reported); a mesh with no usable region is an error. Small meshes get fewer regions.
 * Every region carries the whole payload; detection takes the best region (eq. 15, exact null
-  distribution, Šidák over the regions read, see :mod:`meshmark.payload`) and the consensus is a soft
+  distribution, Šidák over the regions read, see :mod:`meshmark.statistics`) and the consensus is a soft
   majority vote of the detected regions' bin margins.
 """
 

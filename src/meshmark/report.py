@@ -26,8 +26,9 @@ import numpy as np
 from meshmark import __version__
 from meshmark.detection import Detection, Extraction, detect_from, payload_bits
 from meshmark.params import Params
-from meshmark.payload import familywise, key_fingerprint, to_hex
+from meshmark.payload import key_fingerprint, to_hex
 from meshmark.render import VIEWS, png_bytes, render
+from meshmark.statistics import familywise
 
 #: Carrier colours (Tableau 10): the i-th carrier found gets PALETTE[i % 10].
 PALETTE = np.array([
@@ -132,7 +133,7 @@ def null_tail_svg(n1: int, n0: int, n_readings: int, rate: float, observed: floa
     chance P(C ≥ c) that fair random bits (an unmarked carrier) correlate at least c with a payload
     of n1 ones and n0 zeros, on a log scale; the level one reading must reach for the whole-mesh
     rate over ``n_readings`` (Šidák), the threshold τ and the observed best correlation."""
-    from meshmark.payload import null_tail
+    from meshmark.statistics import null_tail
 
     values, tail = null_tail(int(n1), int(n0))
     level = -math.expm1(math.log1p(-rate) / max(n_readings, 1))
@@ -246,8 +247,12 @@ def evidence_report(V, F, extraction: Extraction, payload, *, key: str | None,
         cls, word = "found", "Mark found"
         sentence = (
             f"The payload <code>{hex_payload}</code> was read from this mesh: the mark is found in "
-            f"{n_found} of the {det.n_regions} carriers read (best correlation "
-            f"{det.max_correlation:.3f} ≥ τ = {det.threshold:.3f}). The chance that a mesh without "
+            f"{n_found} of the {det.n_regions} carriers read ("
+            + (f"best correlation {det.max_correlation:.3f} ≥ τ = {det.threshold:.3f}"
+               if det.max_correlation >= det.threshold else
+               f"best correlation {det.max_correlation:.3f}, below τ = {det.threshold:.3f}, but "
+               "the bits agree where their bins hold their margins: the margin test")
+            + "). The chance that a mesh without "
             f"this mark scores as well is {_fmt_p(det.false_positive_probability)} — the decision "
             f"rule allows {params.false_positive_rate:g}.")
     else:

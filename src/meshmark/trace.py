@@ -1,14 +1,15 @@
 """Leak tracing: whose copy is this? (issue 10)
 
-The suspect is read once, blind (:func:`meshmark.watermark.extract_arrays` under the key), and
-every payload the registry issued under that key is scored against the reading as
+The suspect is read once, blind (:func:`meshmark.watermark.extract_arrays` under the key), and every
+payload the registry issued under that key is scored against the reading as
 :func:`meshmark.detection.detect_from` would score it alone: the best carrier's correlation (eq. 15)
-and the exact chance that an unmarked mesh scores as well, corrected for the carriers read
-(Šidák). Testing M registered payloads is M more chances for a false match, so each payload's
-probability is corrected once more for M; a recipient is identified when the best payload's
-corrected probability is at most the false-positive rate (1e-6 by default). Issued payloads are at
-least a quarter of their bits apart (:mod:`meshmark.registry`), so a copy read without error
-correlates 1 with its own payload and at most ½ with any other.
+and the exact chance that an unmarked mesh scores as well (eq. 15's tail, or under a key the margin
+test's, whichever is smaller, doubled), corrected for the carriers read (Šidák). Testing M
+registered payloads is M more chances for a false match, so each payload's probability is corrected
+once more for M; a recipient is identified when the best payload's corrected probability is at most
+the false-positive rate (1e-6 by default). Issued payloads are at least a quarter of their bits
+apart (:mod:`meshmark.registry`), so a copy read without error correlates 1 with its own payload and
+at most ½ with any other.
 
 **Collusion** (:func:`collusion`): the mean of two or three recipients' copies reads, in each bin,
 the bit their payloads share and about ½ where they differ, so no single payload is detected
@@ -28,8 +29,9 @@ import numpy as np
 
 from meshmark.detection import Extraction, detect_from
 from meshmark.params import Params
-from meshmark.payload import familywise, parse_hex
+from meshmark.payload import parse_hex
 from meshmark.registry import Issued
+from meshmark.statistics import familywise
 
 
 @dataclass(frozen=True)

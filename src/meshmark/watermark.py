@@ -29,10 +29,11 @@ from meshmark.errors import MeshmarkError
 from meshmark.joint import decide_readings, embed_carriers, extract_carriers, read_carriers
 from meshmark.mesh import check_arrays, surface_diagonal
 from meshmark.params import Params
-from meshmark.payload import scramble, threshold
+from meshmark.payload import scramble
 from meshmark.regional import embed_regions, extract_regions, whole_capacity
 from meshmark.regions import Progress, Region, analyse
 from meshmark.seams import weld
+from meshmark.statistics import threshold
 
 __all__ = ["MIN_DETECTABLE_BITS", "Detection", "EmbedReport", "Extraction", "Region", "RegionReport",
            "analyse", "decide_readings", "detect", "detect_arrays", "detect_from", "embed",

@@ -151,16 +151,17 @@ def _cmd_detect(args) -> int:
         if params.method in ("local", "joint"):
             what = "local carriers" if params.method == "local" else "carriers (1 global)"
             print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold "
-                  f"{det.threshold:.3f}), found in {det.n_detected_regions} of {det.n_regions} "
-                  f"{what} read, false-positive probability {det.false_positive_probability:.3g}")
+                  f"{det.threshold:.3f}{_by_margins(det)}), found in {det.n_detected_regions} of "
+                  f"{det.n_regions} {what} read, false-positive probability "
+                  f"{det.false_positive_probability:.3g}")
             for r in det.regions:
                 if r.detected:
                     print(f"carrier {r.id} ({r.kind}): {r.n_vertices} vertices, correlation "
-                          f"{r.correlation:.3f}, {r.erasures} erasures, detected")
+                          f"{r.correlation:.3f}, {r.erasures} erasures, p {r.p_value:.3g}, detected")
             return 0 if det.detected else 1
-        print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold {det.threshold:.3f}),"
-              f" found in {det.n_detected_regions} of {primary} regions ({det.n_regions} read, with"
-              f" alternative partitions), false-positive probability "
+        print(f"{verdict}: max correlation {det.max_correlation:.3f} (threshold {det.threshold:.3f}"
+              f"{_by_margins(det)}), found in {det.n_detected_regions} of {primary} regions "
+              f"({det.n_regions} read, with alternative partitions), false-positive probability "
               f"{det.false_positive_probability:.3g}")
         shown = [r for r in det.regions if r.partition == 0 or r.detected]
         for r in shown:
@@ -199,3 +200,10 @@ def _cmd_demo(args) -> int:
     print(f"try: meshmark detect {out / 'cut.ply'} --payload {PAYLOAD} --key \"{KEY}\" "
           f"--report cut-report.html")
     return 0 if all(r.detected for r in rows) else 1
+
+
+def _by_margins(det) -> str:
+    """A note when the mark was found although no correlation reached τ: the margin test did it."""
+    if det.detected and det.max_correlation < det.threshold:
+        return "; found by the margin test, which weighs each bit by its bin's margin"
+    return ""
