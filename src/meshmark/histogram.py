@@ -379,6 +379,66 @@ def _sync_energy(rho, w, lo0, hi0, du, dv, n_bits, min_count, cap, level, varian
     return out
 
 
+@njit(cache=True)
+def _prefix_sums(x, w):
+    """Compensated (Kahan) prefix sums over sorted values: Σw, Σw·x, Σw², Σw·x² of the first k
+    elements, k = 0..n (each (n + 1,)). Compensated so that a bin's sum, a difference of two
+    prefixes, keeps its own relative precision however long the array."""
+    n = x.size
+    out = np.zeros((4, n + 1))
+    comp = np.zeros(4)
+    for k in range(n):
+        terms = (w[k], w[k] * x[k], w[k] * w[k], w[k] * x[k] * x[k])
+        for j in range(4):
+            y = terms[j] - comp[j]
+            t = out[j, k] + y
+            comp[j] = (t - out[j, k]) - y
+            out[j, k + 1] = t
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _sync_energy_sorted(xs, pre, lo0, hi0, du, dv, n_bits, min_count, cap, level, variance):
+    """:func:`_sync_energy` from prefix sums over the sorted norms ``xs`` (:func:`_prefix_sums`):
+    each bin's sums are a difference of two prefixes found by bisection, so a candidate range costs
+    O(n_bits log n) instead of O(n). Norms and ranges are relative to the same origin (the caller
+    subtracts the mean norm, so the prefixes of w·x stay small)."""
+    out = np.empty((du.size, dv.size))
+    n = xs.size
+    for i in prange(du.size):
+        for j in range(dv.size):
+            lo = lo0 + du[i]
+            hi = hi0 + dv[j]
+            out[i, j] = -1.0
+            if hi <= lo:
+                continue
+            width = (hi - lo) / n_bits
+            e = 0.0
+            a = np.searchsorted(xs, lo, side="left")
+            for b in range(n_bits):
+                top = lo + (b + 1) * width
+                # the last bin keeps a norm at the range's top (x = n_bits), as _energy does
+                z = np.searchsorted(xs, hi, side="right") if b == n_bits - 1 else \
+                    np.searchsorted(xs, top, side="left")
+                if z > n:
+                    z = n
+                s0 = pre[0, z] - pre[0, a]
+                if s0 > 0.0 and s0 * s0 >= min_count * (pre[2, z] - pre[2, a]):
+                    s1 = pre[1, z] - pre[1, a]
+                    base = lo + b * width
+                    if variance:
+                        # f = (2(x − base)/width − 1)² = (α x + γ)²
+                        al = 2.0 / width
+                        ga = -2.0 * base / width - 1.0
+                        sf = al * al * (pre[3, z] - pre[3, a]) + 2.0 * al * ga * s1 + ga * ga * s0
+                    else:
+                        sf = (s1 - base * s0) / width
+                    e += min(abs(sf / s0 - level), cap)
+                a = z
+            out[i, j] = e
+    return out
+
+
 def synchronise(
     rho,
     n_bits: int,
@@ -417,11 +477,17 @@ def synchronise(
     zero = np.zeros(1)
     start = _sync_energy(rho, w, lo, hi, zero, zero, n_bits, min_count, cap, level,
                          variant == "variance")[0, 0]
+    # The grid's candidates from prefix sums over the sorted norms (O(n_bits log n) each, not O(n):
+    # the coarse grid has 121² candidates), relative to the mean norm.
+    order = np.argsort(rho, kind="stable")
+    mid = float(rho.mean())
+    xs = rho[order] - mid
+    pre = _prefix_sums(xs, w[order])
     lo0, hi0 = lo, hi
     for step, span in ((0.05, search), (0.005, 0.05)):
         offsets = np.arange(-span, span + step / 2, step) * width
-        energy = _sync_energy(rho, w, lo, hi, offsets, offsets, n_bits, min_count, cap, level,
-                              variant == "variance")
+        energy = _sync_energy_sorted(xs, pre, lo - mid, hi - mid, offsets, offsets, n_bits,
+                                     min_count, cap, level, variant == "variance")
         # Tie-break towards the estimate: a penalty far below any real energy difference.
         penalty = 1e-9 * (offsets[:, None] ** 2 + offsets[None, :] ** 2) / width**2
         i, j = np.unravel_index(np.argmax(energy - penalty), energy.shape)
