@@ -129,24 +129,36 @@ def margin_weights(margin, erased) -> np.ndarray:
 
 def sign_flip_tail(weights, t: int) -> float:
     """``P(Σ ε_k w_k ≥ t)`` for independent fair signs ε_k = ±1 and non-negative integer weights:
-    exact, by convolving one binomial per distinct weight (the sum takes ≤ 2·Σw + 1 values)."""
+    exact, by convolving one binomial per distinct weight (the sum takes ≤ 2·Σw + 1 values). The
+    distribution depends only on how many bits carry each weight — the same for every key and
+    payload tried on one reading (a key permutes the bins and flips signs) — so it is cached."""
     w = np.asarray(weights, dtype=np.int64)
     w = w[w > 0]
-    total = int(w.sum())
-    if total == 0:
+    if w.size == 0:
         return 1.0 if t <= 0 else 0.0
-    # Σ ε_k w_k = 2·Σ_{ε_k=+1} w_k − total: the distribution of the positive part, over 0..total
+    total, tail = _positive_part_tail(tuple(np.bincount(w).tolist()))
+    # the positive part s gives Σ ε w = 2s − total ≥ t  ⇔  s ≥ (t + total) / 2
+    s0 = max(int(np.ceil((t + total) / 2.0)), 0)
+    return float(tail[s0]) if s0 <= total else 0.0
+
+
+@lru_cache(maxsize=4096)
+def _positive_part_tail(counts: tuple[int, ...]) -> tuple[int, np.ndarray]:
+    """For ``counts[v]`` bits of weight v: the total weight and ``P(S ≥ s)``, s = 0..total, S the
+    weight of the bits whose fair sign is +1."""
+    total = sum(v * c for v, c in enumerate(counts))
     dist = np.zeros(total + 1)
     dist[0] = 1.0
-    for value, count in zip(*np.unique(w, return_counts=True), strict=True):
+    for value, count in enumerate(counts):
+        if value == 0 or count == 0:
+            continue
         # the sum of `count` fair {0, value} draws, spread at multiples of value
-        value, count = int(value), int(count)
         binom = np.zeros(value * count + 1)
         binom[::value] = [math.comb(count, i) / 2.0 ** count for i in range(count + 1)]
         dist = np.convolve(dist, binom)[: total + 1]
-    # positive part s gives Σ ε w = 2s − total ≥ t  ⇔  s ≥ (t + total) / 2
-    s0 = int(np.ceil((t + total) / 2.0))
-    return float(min(1.0, dist[max(s0, 0):].sum())) if s0 <= total else 0.0
+    tail = np.minimum(np.cumsum(dist[::-1])[::-1], 1.0)
+    tail.flags.writeable = False
+    return total, tail
 
 
 def margin_tail(bits, margin, erased) -> float:
