@@ -305,3 +305,17 @@ def test_demo_refuses_an_output_that_is_a_file(tmp_path, capsys):
     assert main(["demo", "--out", str(target), "--quiet"]) == 2
     assert capsys.readouterr().err.startswith("meshmark: error: ")
     assert target.read_text() == "mine"
+
+
+def test_detect_says_when_the_margin_test_found_what_no_correlation_reached():
+    # the headline quotes eq. 15's threshold; a mark found below it must say what found it
+    from meshmark.cli.marking import _by_margins
+    from meshmark.detection import Detection
+
+    def det(found, corr):
+        return Detection(detected=found, max_correlation=corr, n_detected_regions=int(found),
+                         n_regions=40, threshold=0.66, false_positive_probability=1e-8,
+                         consensus="0" * 16, regions=())
+
+    assert "margin test" in _by_margins(det(True, 0.61))
+    assert _by_margins(det(True, 0.8)) == "" and _by_margins(det(False, 0.61)) == ""
