@@ -132,29 +132,29 @@ def test_trace_names_nobody_on_an_unmarked_copy_or_one_marked_with_another_key(c
 
 
 def test_trace_points_at_the_recipients_whose_copies_were_averaged(catalogue, tmp_path, capsys):
-    """Averaged copies: no single payload is detected; the pair test ranks two of the colluders
-    first — significant when they share enough bits (three copies here, 37 shared bits all read),
-    not always (two copies sharing 31 bits, 29 read: p ≈ 1e-5, above the 1e-6 rate; see
-    docs/SECURITY.md) — and names them through the CLI; an unmarked copy names no pair."""
+    """Averaged copies. Two: where the two payloads differ the mean bin sits at the decision level,
+    so eq. 15 finds neither, but the margin test (bits weighted by their bins' margins) names one
+    of the two colluders — never anyone else (its null is exact for every payload not in the
+    mean); so does it for three, through the CLI. The pair test (tests/test_trace.py), tried when
+    no single recipient is named, names no pair on an unmarked copy."""
     from meshmark.cli import main
     from meshmark.mesh import mesh_from_arrays, save_mesh
 
     V, F, params, copies, issued, path = catalogue
     two = _who((copies["customer-2"] + copies["customer-5"]) / 2, F, params, issued)
-    assert not two.identified
-    assert {two.collusion.first.recipient, two.collusion.second.recipient} == {"customer-2",
-                                                                               "customer-5"}
-    assert two.collusion.false_positive_probability < 1e-3
+    assert two.identified and two.best.issued.recipient in {"customer-2", "customer-5"}
+    assert two.best.correlation < 0.66    # below eq. 15's threshold: the margin test named it
     group = ("customer-0", "customer-3", "customer-9")
     mean = np.mean([copies[g] for g in group], axis=0)
     three = _who(mean, F, params, issued)
-    assert not three.identified and three.collusion.detected
-    assert {three.collusion.first.recipient, three.collusion.second.recipient} <= set(group)
+    assert three.identified and three.best.issued.recipient in group
+    assert {c.issued.recipient for c in three.candidates if c.detected} <= set(group)
     assert not _who(V, F, params, issued).collusion.detected
     save_mesh(mesh_from_arrays(mean, F), tmp_path / "mean.ply")
     assert main(["trace", str(tmp_path / "mean.ply"), "--registry", str(path), "--key", "studio",
                  "--quiet"]) == 0
-    assert capsys.readouterr().out.startswith("COLLUSION")
+    out = capsys.readouterr().out
+    assert out.startswith("IDENTIFIED: ") and out.split("'")[1] in group
 
 
 def test_trace_survives_noise(catalogue):
