@@ -121,10 +121,10 @@ def test_flattening_moves_every_readable_bin_to_the_level_and_keeps_bins(variant
 
 @pytest.mark.parametrize("variant", ["mean", "variance"])
 def test_the_range_search_from_prefix_sums_scores_every_candidate_as_the_direct_sum(variant):
-    # _sync_energy_sorted (prefix sums, bisection per bin) against _sync_energy (every norm binned
+    # _sync_energy_sorted (prefix sums, bisection per bin) against _energy (every norm binned
     # directly) on every candidate of a grid: norms with repeats (rings of equal norm on a regular
     # mesh) and norms exactly at the range's ends, sparse bins erased alike
-    from meshmark.histogram import _levels, _prefix_sums, _sync_energy, _sync_energy_sorted
+    from meshmark.histogram import _energy, _levels, _prefix_sums, _sync_energy_sorted
 
     rng = np.random.default_rng(11)
     rho = np.concatenate([rng.uniform(1.0, 3.0, 3000), np.repeat(rng.uniform(1.2, 2.8, 40), 12),
@@ -133,8 +133,9 @@ def test_the_range_search_from_prefix_sums_scores_every_candidate_as_the_direct_
     lo, hi, n_bits = 1.3, 2.7, 32
     level, top, _ = _levels(variant, 0.1)
     offsets = np.arange(-0.6, 0.61, 0.05) * (hi - lo) / n_bits
-    old = _sync_energy(rho, w, lo, hi, offsets, offsets, n_bits, 5, 2 * (top - level), level,
-                       variant == "variance")
+    cap, var = 2 * (top - level), variant == "variance"
+    old = np.array([[_energy(rho, w, lo + du, hi + dv, n_bits, 5, cap, level, var, np.zeros(n_bits),
+                             np.zeros(n_bits), np.zeros(n_bits)) for dv in offsets] for du in offsets])
     order = np.argsort(rho, kind="stable")
     mid = float(rho.mean())
     xs = rho[order] - mid

@@ -358,27 +358,6 @@ def _energy(rho, w, lo, hi, n_bits, min_count, cap, level, variance, sums, wsum,
     return e
 
 
-@njit(cache=True, parallel=True)
-def _sync_energy(rho, w, lo0, hi0, du, dv, n_bits, min_count, cap, level, variance):
-    """Mark energy (:func:`_energy`) over the bins of every candidate range
-    ``[lo0 + du[i], hi0 + dv[j]]``; −1 for an empty range. Candidates in parallel (each its own
-    scratch buffers; the values do not depend on the thread count)."""
-    out = np.empty((du.size, dv.size))
-    for i in prange(du.size):
-        sums = np.zeros(n_bits)
-        wsum = np.zeros(n_bits)
-        w2sum = np.zeros(n_bits)
-        for j in range(dv.size):
-            lo = lo0 + du[i]
-            hi = hi0 + dv[j]
-            out[i, j] = -1.0
-            if hi <= lo:
-                continue
-            out[i, j] = _energy(rho, w, lo, hi, n_bits, min_count, cap, level, variance,
-                                sums, wsum, w2sum)
-    return out
-
-
 @njit(cache=True)
 def _prefix_sums(x, w):
     """Compensated (Kahan) prefix sums over sorted values: Σw, Σw·x, Σw², Σw·x² of the first k
@@ -399,10 +378,11 @@ def _prefix_sums(x, w):
 
 @njit(cache=True, parallel=True)
 def _sync_energy_sorted(xs, pre, lo0, hi0, du, dv, n_bits, min_count, cap, level, variance):
-    """:func:`_sync_energy` from prefix sums over the sorted norms ``xs`` (:func:`_prefix_sums`):
+    """Mark energy (:func:`_energy`) of every candidate range ``[lo0 + du[i], hi0 + dv[j]]``
+    (−1 for an empty one), from prefix sums over the sorted norms ``xs`` (:func:`_prefix_sums`):
     each bin's sums are a difference of two prefixes found by bisection, so a candidate range costs
-    O(n_bits log n) instead of O(n). Norms and ranges are relative to the same origin (the caller
-    subtracts the mean norm, so the prefixes of w·x stay small)."""
+    O(n_bits log n) instead of :func:`_energy`'s O(n). Norms and ranges are relative to the same
+    origin (the caller subtracts the mean norm, so the prefixes of w·x stay small)."""
     out = np.empty((du.size, dv.size))
     n = xs.size
     for i in prange(du.size):
@@ -474,9 +454,8 @@ def synchronise(
     lo, hi = float(rho_range[0]), float(rho_range[1])
     width = (hi - lo) / n_bits
     cap = 2.0 * (hi_t - level)
-    zero = np.zeros(1)
-    start = _sync_energy(rho, w, lo, hi, zero, zero, n_bits, min_count, cap, level,
-                         variant == "variance")[0, 0]
+    start = _energy(rho, w, lo, hi, n_bits, min_count, cap, level, variant == "variance",
+                    np.zeros(n_bits), np.zeros(n_bits), np.zeros(n_bits))
     # The grid's candidates from prefix sums over the sorted norms (O(n_bits log n) each, not O(n):
     # the coarse grid has 121² candidates), relative to the mean norm.
     order = np.argsort(rho, kind="stable")
