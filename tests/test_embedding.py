@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 from shapes import bumpy
 
-from meshmark.embedding import CarrierSpec, embed_local, measure, push, read_carrier, solve_step
+from meshmark.embedding import (
+    CarrierSpec,
+    embed_local,
+    measure,
+    move_directions,
+    push,
+    read_carrier,
+    solve_step,
+)
 from meshmark.search import choose_carriers, find_pairs
 from meshmark.smoothing import analysis_surface
 from meshmark.surface import geometry
@@ -51,6 +59,56 @@ def test_solve_step_meets_independent_demands_with_least_norm():
     np.testing.assert_allclose(np.einsum("ij,ij->i", u2, x), d2, atol=1e-6)
     normal = np.cross(u1, u2)
     assert np.abs(np.einsum("ij,ij->i", normal, x)).max() < 1e-6
+
+
+def _unit(x):
+    return x / np.linalg.norm(x, axis=1)[:, None]
+
+
+@pytest.mark.parametrize("tau", [1.0, 0.5, 0.1, 0.01])
+def test_move_directions_change_the_norm_as_asked_at_least_cost(tau):
+    rng = np.random.default_rng(7)
+    u, n = _unit(rng.normal(size=(200, 3))), _unit(rng.normal(size=(200, 3)))
+    u[:5] = n[:5]                      # along the normal: nothing to slide along
+    w = move_directions(u, n, tau)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", u, w), 1.0, rtol=1e-12)
+
+    def cost(x):                       # xᵀ (n nᵀ + τ (I − n nᵀ)) x
+        across = np.einsum("ij,ij->i", n, x)
+        return across**2 + tau * (np.einsum("ij,ij->i", x, x) - across**2)
+
+    # any other move with the same norm change costs more: w + z, u·z = 0
+    for _ in range(5):
+        z = rng.normal(size=(200, 3))
+        z -= np.einsum("ij,ij->i", z, u)[:, None] * u
+        assert (cost(w + 1e-3 * z) >= cost(w) - 1e-12).all()
+    assert np.linalg.norm(w, axis=1).max() <= (1 + tau) / (2 * np.sqrt(tau)) + 1e-12
+    np.testing.assert_allclose(w[:5], u[:5], atol=1e-12)
+    if tau == 1.0:
+        assert w is u or np.array_equal(w, u)          # Cho's radial move
+    else:                                               # the surface moves less across
+        across = np.abs(np.einsum("ij,ij->i", n, w))
+        assert (across <= np.abs(np.einsum("ij,ij->i", n, u)) + 1e-12).all()
+    # a vertex without a normal (isolated) moves radially
+    np.testing.assert_allclose(move_directions(u[:3], np.zeros((3, 3)), tau), u[:3], atol=1e-12)
+
+
+def test_solve_step_with_normals_moves_along_move_directions():
+    rng = np.random.default_rng(3)
+    u, n = _unit(rng.normal(size=(40, 3))), _unit(rng.normal(size=(40, 3)))
+    d = rng.normal(size=40)
+    idx = np.arange(40)
+    # one carrier: x = P⁻¹u d / (ε + uᵀP⁻¹u) (Sherman–Morrison) — the direction of least cost,
+    # damped by ε as the radial step is
+    x = solve_step(40, [(idx, u, d, np.ones(40))], eps=0.02, normals=n, tangent_cost=0.1)
+    un = np.einsum("ij,ij->i", u, n)
+    s = un**2 + (1 - un**2) / 0.1                       # uᵀP⁻¹u
+    np.testing.assert_allclose(x, (d * s / (0.02 + s))[:, None] * move_directions(u, n, 0.1),
+                               atol=1e-13)
+    # τ = 1 is the radial step whatever the normals
+    np.testing.assert_array_equal(
+        solve_step(40, [(idx, u, d, np.ones(40))], eps=0.02, normals=n, tangent_cost=1.0),
+        solve_step(40, [(idx, u, d, np.ones(40))], eps=0.02))
 
 
 def test_embed_local_reads_back_every_bin_of_every_kept_carrier():

@@ -239,6 +239,26 @@ def test_the_distortion_bound_holds_on_the_surface_and_is_reported(method):
     assert detect_from(extract_arrays(W, F, key="b", params=params), bits, params).detected
 
 
+@pytest.mark.parametrize("method", ["global"])
+def test_moves_along_the_surface_cost_less_surface_distance_for_the_same_mark(method):
+    """``tangent_cost`` < 1 turns the moves along the surface: at the same strength the mark is
+    still found and reads every bit, while the surface (Metro's RMS) moves less than with Cho's
+    radial moves — the vertex norms change as much, the shape less. (Method "joint" uses it by
+    default, so every joint test runs it; docs/RD.md measures it on the shared meshes.)"""
+    from shapes import bumpy
+
+    V, F = bumpy(4, seed=12)
+    bits = np.random.default_rng(12).integers(0, 2, 64)
+    rms = {}
+    for tau in (1.0, 0.1):
+        params = Params(method=method, tangent_cost=tau)
+        W, report = embed_arrays(V, F, bits, key="t", params=params)
+        assert all(r.errors == 0 for r in report.regions if r.marked)
+        assert detect_from(extract_arrays(W, F, key="t", params=params), bits, params).detected
+        rms[tau] = surface_distances(V, F, W, F, n_samples=50_000).rms
+    assert rms[0.1] < 0.8 * rms[1.0], rms
+
+
 def test_a_bound_no_mark_fits_in_is_refused_saying_so():
     from shapes import bumpy
 

@@ -61,7 +61,7 @@ from meshmark.carriers import Carrier, local_carrier, pair_fixed_point
 from meshmark.histogram import BinReading, embed_bits, read_bits
 from meshmark.mesh import component_labels
 from meshmark.smoothing import Smoother, analysis_surface
-from meshmark.surface import Geometry, geometry
+from meshmark.surface import Geometry, geometry, vertex_areas_normals
 
 #: Method "joint": the global carrier counts as marked when every bin reads with this margin
 #: (Cho's fixed point leaves some bins short of the full target, as the global method does;
@@ -105,14 +105,46 @@ def read_carrier(V, car: Carrier, n_bits: int, *, min_count: float, variant: str
                      min_count=min_count, variant=variant, strength=strength)
 
 
-def solve_step(n, pushes, *, eps: float = 0.02) -> np.ndarray:
+def move_directions(u, normals, tangent_cost: float) -> np.ndarray:
+    """Per vertex, the move ``w`` with ``u·w = 1`` of least cost ``wᵀPw``,
+    ``P = n nᵀ + τ (I − n nᵀ)`` (n the unit vertex normal, τ = ``tangent_cost``):
+    ``w = P⁻¹u / (uᵀP⁻¹u)``. Changing a vertex's norm from the carrier's origin by δ moves it by
+    ``δ·w``.
+
+    Why: Cho's radial move ``δ·u`` changes the surface by ``(n·u) δ`` across it and slides the rest
+    along it. The detector reads vertex norms, which a slide changes as much as a move across;
+    the surface distance (Metro's RMS and Hausdorff distance) and the face normals — what a viewer
+    sees — measure mostly the move across. τ < 1 makes the across part dearer, so the move turns
+    along the surface (τ → 0: all along it, where ``u`` is not normal to the surface). Measured on
+    five shared meshes with method global (docs/RD.md "Moves along the surface"): at τ = 0.1 the
+    RMS falls 40–55 % at the same α, the correlations after noise, smoothing, quantization and
+    simplification about as before. Slides are bounded: ``|w| ≤ (1 + τ) / (2√τ)`` (1.74 at
+    τ = 0.1). A vertex with no normal (isolated) moves radially. ``tangent_cost`` 1 returns ``u``.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    if tangent_cost == 1.0:
+        return u
+    n = np.asarray(normals, dtype=np.float64)
+    un = np.einsum("ij,ij->i", u, n)
+    pinv_u = un[:, None] * n + (u - un[:, None] * n) / tangent_cost  # P⁻¹u (n unit or 0)
+    return pinv_u / np.einsum("ij,ij->i", u, pinv_u)[:, None]
+
+
+def solve_step(n, pushes, *, eps: float = 0.02, normals=None,
+               tangent_cost: float = 1.0) -> np.ndarray:
     """One linearised joint step (module doc): the per-vertex least-norm displacement.
 
     ``pushes``: ``(vertices, u (r,3), d (r,), t (r,))`` per carrier. Minimises
-    ``Σ_v [Σ_j t_j (u_j·x_v − d_j)² + ε|x_v|²]``, a 3×3 solve per vertex:
-    ``x = (εI + Σ t u uᵀ)⁻¹ Σ t d u``. Returns (n, 3).
+    ``Σ_v [Σ_j t_j (u_j·x_v − d_j)² + ε x_vᵀ P_v x_v]``, a 3×3 solve per vertex:
+    ``x = (εP + Σ t u uᵀ)⁻¹ Σ t d u``, with ``P = I`` (Cho's radial moves) or, given ``normals``
+    (n, 3) and ``tangent_cost`` τ < 1, ``P = n nᵀ + τ (I − n nᵀ)`` (:func:`move_directions`: with
+    one carrier the move is ``δ·w``, damped by ``ε``). Returns (n, 3).
     """
-    M = np.broadcast_to(eps * np.eye(3), (n, 3, 3)).copy()
+    if normals is None or tangent_cost == 1.0:
+        M = np.broadcast_to(eps * np.eye(3), (n, 3, 3)).copy()
+    else:
+        nn = np.asarray(normals, dtype=np.float64)
+        M = eps * (tangent_cost * np.eye(3) + (1.0 - tangent_cost) * nn[:, :, None] * nn[:, None, :])
     bvec = np.zeros((n, 3))
     for idx, u, d, t in pushes:
         M[idx] += t[:, None, None] * u[:, :, None] * u[:, None, :]
@@ -189,7 +221,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 damping: float = 0.7, geom0: Geometry | None = None, max_move: float | None = None,
                 global_carrier: Callable[[np.ndarray], Carrier] | None = None,
                 global_strength: float | None = None,
-                smoother: Smoother | None = None,
+                smoother: Smoother | None = None, tangent_cost: float = 1.0,
                 trace: list | None = None,
                 progress: Callable[[str], None] | None = None) -> LocalEmbedding:
     """Write ``bin_bits`` into every local carrier of ``specs`` jointly (module doc).
@@ -214,13 +246,17 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     ``GLOBAL_HOLD`` of its target in the local carriers' per-vertex solves, on the vertices outside
     them (module doc). The loop stops when every local bin reads with margin 0.95 and every global
     one with ``GLOBAL_MARGIN`` (or the global margin has stalled, ``STALL_STEPS``). The global
-    carrier is never dropped. ``progress(stage)`` is told each step.
+    carrier is never dropped. ``tangent_cost``: how moves turn along the surface
+    (:func:`move_directions`, the normals of V0; 1: radial). ``progress(stage)`` is told each step.
     """
     V0 = np.asarray(V0, dtype=np.float64)
     # one symbolic factorisation of the smoothing step for every step of every round
     if smoother is None or not smoother.serves(F, len(V0), smoothing):
         smoother = Smoother(F, len(V0), smoothing)
     labels = component_labels(F, len(V0))   # the faces' components, for every step's diagonal
+    # the surface's normals, for moves along it: those of V0, for every step (a step moves a vertex
+    # by a small fraction of an edge, its normal by a fraction of a degree)
+    normals = None if tangent_cost == 1.0 else vertex_areas_normals(V0, F)[1]
     if geom0 is None:
         geom0 = geometry(analysis_surface(V0, F, smoothing, smoother=smoother), F, labels=labels)
     bin_bits = np.asarray(bin_bits)
@@ -287,7 +323,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 d, u = push(V0, gcar, bin_bits, global_strength, min_count=0.6 * min_count,
                             variant=variant)
                 V = V0.copy()
-                V[gcar.vertices] += d[:, None] * u
+                V[gcar.vertices] += d[:, None] * move_directions(
+                    u, None if normals is None else normals[gcar.vertices], tangent_cost)
                 V = clip_moves(V, V0, max_move)
                 total_steps += 1
                 continue
@@ -315,7 +352,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 d, u = push(V, car, bin_bits, a, min_count=0.6 * min_count, variant=variant)
                 t = car.taper if car.taper is not None else 1.0 - cover[car.vertices]
                 pushes.append((car.vertices, u, d, t))
-            x = solve_step(len(V), pushes, eps=eps)
+            x = solve_step(len(V), pushes, eps=eps, normals=normals, tangent_cost=tangent_cost)
             # a damped step: overlapping carriers' full steps overshoot each other and can cycle
             # (measured on bunny and spot: full steps left 1 of 4 and 2 of 5 carriers unconverged
             # after 10 steps, 0.7 × the step none)

@@ -21,6 +21,10 @@ DEFAULT_STRENGTH = {"salient": 0.2, "global": 0.2, "local": 0.1, "joint": 0.2}
 LOCAL_SHARE = 0.5
 #: The default distortion bound (Hausdorff distance / bounding-box diagonal), see ``max_distortion``.
 DEFAULT_MAX_DISTORTION = 0.002
+#: The cost of a vertex move along the surface relative to one across it, when none is given
+#: (``tangent_cost``): the published methods keep their radial move (1); the crop-resilient ones move
+#: vertices mostly along the surface, which changes its shape — what Metro and the eye see — least.
+DEFAULT_TANGENT_COST = {"salient": 1.0, "global": 1.0, "local": 0.1, "joint": 0.1}
 
 
 @dataclass(frozen=True)
@@ -109,6 +113,13 @@ class Params:
         it. None: no budget (``strength`` as given).
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.smoothing.analysis_surface`); bins are read on V.
+    tangent_cost : how the embedding moves a vertex to change its norm by δ: the move x of least
+        ``(n·x)² + τ |x − (n·x) n|²`` with ``u·x = δ`` (n the vertex normal, u the unit vector from
+        the carrier's origin, τ this), see :func:`meshmark.embedding.move_directions`. 1 is Cho's
+        radial move; below 1 the move turns along the surface, which the surface distance (Metro's
+        RMS) and the face normals hardly see, while the vertex norms the detector reads change as
+        much. Only the embedding uses it (a detector needs no setting). None: the method's default
+        (:data:`DEFAULT_TANGENT_COST`).
     """
 
     method: str = "joint"
@@ -138,6 +149,7 @@ class Params:
     local_order: str = "smallest"
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
     max_rms: float | None = None
+    tangent_cost: float | None = None
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
@@ -147,6 +159,10 @@ class Params:
                                     f"not {getattr(self, name)!r}")
         if self.strength is None:
             object.__setattr__(self, "strength", DEFAULT_STRENGTH[self.method])
+        if self.tangent_cost is None:
+            object.__setattr__(self, "tangent_cost", DEFAULT_TANGENT_COST[self.method])
+        if not (0.0 < float(self.tangent_cost) <= 1.0):
+            raise MeshmarkError(f"tangent cost must lie in (0, 1], not {self.tangent_cost}")
         if not (isinstance(self.n_bits, int) and 1 <= self.n_bits <= 4096):
             raise MeshmarkError(f"bit count must be an integer in 1..4096, not {self.n_bits!r}")
         top = 0.5 if self.variant == "mean" else 1.0
@@ -194,10 +210,14 @@ class Params:
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated). Changing the method without giving a
-        strength keeps a strength set by the user and moves a default one to the new method's."""
+        strength (or tangent cost) keeps one set by the user and moves a default one to the new
+        method's."""
         if ("method" in changes and "strength" not in changes
                 and self.strength == DEFAULT_STRENGTH[self.method]):
             changes["strength"] = None
+        if ("method" in changes and "tangent_cost" not in changes
+                and self.tangent_cost == DEFAULT_TANGENT_COST[self.method]):
+            changes["tangent_cost"] = None
         return replace(self, **changes)
 
     def to_dict(self) -> dict:

@@ -65,13 +65,14 @@ from dataclasses import replace
 import numpy as np
 
 from meshmark.detection import Extraction, RegionBits, detect_from
-from meshmark.embedding import EmbedReport, RegionReport, clip_moves
+from meshmark.embedding import EmbedReport, RegionReport, clip_moves, move_directions
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
 from meshmark.mesh import surface_diagonal
 from meshmark.params import Params
 from meshmark.payload import key_schedule, to_hex, unscramble
 from meshmark.regions import Progress, Region, analyse, analyse_partitions, centroid, norm_range
+from meshmark.surface import vertex_areas_normals
 
 
 def read_region(V, region: Region, params: Params) -> tuple[BinReading, Region]:
@@ -90,11 +91,14 @@ def read_region(V, region: Region, params: Params) -> tuple[BinReading, Region]:
     return read_bits(rho, params.n_bits, rho_range=rng, **common), region
 
 
-def _mark_region(P, region: Region, bin_bits, centre, rng, strength, params: Params):
+def _mark_region(P, region: Region, bin_bits, centre, rng, strength, params: Params,
+                 normals=None):
     """Marked positions of one region's vertices P, norms taken from ``centre`` (eq. 7–12).
 
     Bins are marked down to 60 % of the effective count at which they are read, so that a bin whose
-    count drifts over the reading threshold is never read unmarked.
+    count drifts over the reading threshold is never read unmarked. Each vertex moves radially
+    (Cho), or along :func:`meshmark.embedding.move_directions` given the region's ``normals``
+    and ``params.tangent_cost`` < 1 — to first order the same norm change.
     """
     d = P - centre
     rho = np.linalg.norm(d, axis=1)
@@ -102,12 +106,16 @@ def _mark_region(P, region: Region, bin_bits, centre, rng, strength, params: Par
         rho, bin_bits, strength, rho_range=rng, weights=region.weights,
         min_count=0.6 * params.min_bin_count, variant=params.variant,
     )
+    if normals is not None and params.tangent_cost != 1.0:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.where(rho[:, None] > 0, d / np.where(rho > 0, rho, 1.0)[:, None], normals)
+        return P + (rho_new - rho)[:, None] * move_directions(u, normals, params.tangent_cost)
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(rho > 0, rho_new / rho, 1.0)
     return centre + d * scale[:, None]
 
 
-def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
+def _mark(V0, F, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
     """Mark the original positions V0 region by region with the given geometry.
 
     Moving vertices radially moves the region's centroid and its norm quantiles, which the extractor
@@ -117,6 +125,7 @@ def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
     bin width. The extractor, measuring the marked region, then finds the centre and range used.
     """
     V = V0.copy()
+    normals = (vertex_areas_normals(V0, F)[1] if params.tangent_cost != 1.0 else None)
     for region in regions:
         if region.capacity < params.min_capacity:
             continue
@@ -125,7 +134,8 @@ def _mark(V0, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
         strength = params.strength * (boost.get(V0[region.seed_vertex] if region.seed_vertex >= 0
                                                  else None) if boost else 1.0)
         for _ in range(30):
-            Q = _mark_region(P, region, bin_bits, centre, rng, strength, params)
+            Q = _mark_region(P, region, bin_bits, centre, rng, strength, params,
+                             None if normals is None else normals[region.vertices])
             held = params.centre in ("seed", "anchor") and region.seed_vertex >= 0
             new_centre = centre if held else centroid(Q, region.weights)
             new_rng = norm_range(Q, region.weights, new_centre, params)
@@ -182,7 +192,7 @@ def embed_regions(V0, F, bits, bin_bits, key, params: Params,
         if progress:
             progress(f"embedding (pass {passes})")
         # the distortion bound: clipped moves leave some bins short, which the next pass boosts
-        marked = clip_moves(_mark(V0, regions, bin_bits, params, boost), V0, limit)
+        marked = clip_moves(_mark(V0, F, regions, bin_bits, params, boost), V0, limit)
         if progress:
             progress(f"verifying (pass {passes})")
         found = analyse(marked, F, params, progress=None)

@@ -1,0 +1,40 @@
+"""Tests of meshmark.params: defaults per method, validation, and replace()."""
+
+from __future__ import annotations
+
+import pytest
+
+from meshmark.errors import MeshmarkError
+from meshmark.params import DEFAULT_STRENGTH, DEFAULT_TANGENT_COST, Params
+
+
+@pytest.mark.parametrize("method", ["salient", "global", "local", "joint"])
+def test_defaults_follow_the_method(method):
+    p = Params(method=method)
+    assert p.strength == DEFAULT_STRENGTH[method]
+    assert p.tangent_cost == DEFAULT_TANGENT_COST[method]
+    # the published methods keep their radial move
+    assert (p.tangent_cost == 1.0) == (method in ("salient", "global"))
+
+
+def test_replace_moves_defaults_to_the_new_method_and_keeps_what_the_user_set():
+    p = Params(method="joint")
+    g = p.replace(method="global")
+    assert (g.strength, g.tangent_cost) == (DEFAULT_STRENGTH["global"], 1.0)
+    mine = Params(method="joint", strength=0.07, tangent_cost=0.3).replace(method="global")
+    assert (mine.strength, mine.tangent_cost) == (0.07, 0.3)
+    assert Params().to_dict()["tangent_cost"] == DEFAULT_TANGENT_COST["joint"]
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.1, 1.5, float("nan")])
+def test_a_tangent_cost_outside_0_1_is_refused(bad):
+    with pytest.raises(MeshmarkError, match="tangent cost must lie in"):
+        Params(tangent_cost=bad)
+
+
+@pytest.mark.parametrize("bad", [dict(strength=0.6), dict(n_bits=0), dict(method="cho"),
+                                 dict(max_rms=2.0), dict(local_band=(0.3, 0.2))])
+def test_bad_fields_are_one_line_errors(bad):
+    with pytest.raises(MeshmarkError) as info:
+        Params(**bad)
+    assert "\n" not in str(info.value)
