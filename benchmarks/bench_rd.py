@@ -11,9 +11,9 @@ included) and measured: Metro's RMS and Hausdorff distance (relative to the diag
 side), a visibility proxy (the angle change of the face normals: mean and 95th percentile, degrees),
 and after each attack (noise 0.3 %, Laplacian smoothing 10 and 30 steps, 9-bit quantization, 30 %
 QEM simplification) the detector's best correlation and that carrier's bit error rate. Writes a
-Markdown report (tables per mesh, and each method's correlation interpolated at RMS 0.01 % and
-0.02 % of the diagonal) and a plot beside it (correlation against RMS, one panel per attack, one
-line per method and mesh).
+Markdown report (tables per mesh, and each method's correlation interpolated at RMS 0.01 %,
+0.015 % and 0.02 % of the diagonal) and a plot beside it (correlation against RMS, one panel per
+attack, one line per method and mesh).
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ ATTACKS = {
     "quantization 9 bits": lambda V, F: attacks.quantize(V, F, 9),
     "simplification 30 %": lambda V, F: attacks.simplify(V, F, 0.3),
 }
-TARGETS = (0.0001, 0.0002)   # RMS / diagonal at which the correlations are interpolated
+#: RMS / diagonal at which the correlations are interpolated (0.015 %: issue 12's targets)
+TARGETS = (0.0001, 0.00015, 0.0002)
 
 
 def normal_change(V, F, W) -> tuple[float, float, int]:
