@@ -458,6 +458,11 @@ _OPTION_CASES: dict[str, Callable[[Path], list]] = {
     "embed--max-rms-nan": _opt_case("embed", *_embed_opts(), "--max-rms", "nan"),
     "embed--max-rms-negative": _opt_case("embed", *_embed_opts(), "--max-rms", "-0.01"),
     "embed--max-rms-too-small": _opt_case("embed", *_embed_opts(), "--max-rms", "0.000001"),
+    # --tangent-cost (in (0, 1])
+    "embed--tangent-cost-0": _opt_case("embed", *_embed_opts(), "--tangent-cost", "0"),
+    "embed--tangent-cost-above-1": _opt_case("embed", *_embed_opts(), "--tangent-cost", "1.5"),
+    "embed--tangent-cost-nan": _opt_case("embed", *_embed_opts(), "--tangent-cost", "nan"),
+    "embed--tangent-cost-text": _opt_case("embed", *_embed_opts(), "--tangent-cost", "low"),
     # --strength
     "embed--strength-0": _opt_case("embed", *_embed_opts(), "--strength", "0"),
     "embed--strength-out-of-range": _opt_case("embed", *_embed_opts(), "--strength", "0.5"),

@@ -41,6 +41,16 @@ def test_embed_writes_only_new_positions(marked):
     assert a.vertices.shape == b.vertices.shape and not np.array_equal(a.vertices, b.vertices)
     assert report["all_bits_read_back"] and report["payload"] == PAYLOAD
     assert report["max_displacement_relative"] < 0.003
+    assert report["tangent_cost"] == 0.1   # the default's moves along the surface
+
+
+def test_tangent_cost_is_an_embed_option_the_report_states(tmp_path):
+    out, rep = tmp_path / "g.ply", tmp_path / "g.json"
+    assert main(["embed", str(SMALL), str(out), "--payload", PAYLOAD, "--method", "global",
+                 "--tangent-cost", "0.5", "--report", str(rep), "--quiet"]) == 0
+    assert json.loads(rep.read_text())["tangent_cost"] == 0.5
+    # the detector needs no setting: the moves' direction is the embedder's business
+    assert main(["detect", str(out), "--payload", PAYLOAD, "--method", "global", "--quiet"]) == 0
 
 
 def test_extract_and_detect_json(marked, capsys):

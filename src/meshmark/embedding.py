@@ -17,7 +17,19 @@ each carrier, regularised where two constraints are nearly parallel) is a 3×3 s
     x = (ε·I + Σ t_j u_j u_jᵀ)⁻¹ Σ t_j d_j u_j.
 
 With one carrier this is Cho's radial move; with up to three independent ones it meets all of them
-exactly; with more it is their least-squares compromise. This is the least-norm solution of the
+exactly; with more it is their least-squares compromise.
+
+**Moves along the surface.** The norm is what the detector reads, but the surface distance (Metro)
+and the look of the mesh measure only how far the *surface* moved — a vertex sliding along it
+changes its norm, not the shape. So the regulariser ``ε|x|²`` is ``ε xᵀPx`` with
+``P = n nᵀ + τ (I − n nᵀ)`` (n the vertex normal, τ = ``Params.tangent_cost``): a slide costs τ of a
+move across. With one carrier the step is the move of least cost that changes the norm by d,
+``d·P⁻¹u / (uᵀP⁻¹u)`` (:func:`move_directions`); τ = 1 is Cho's radial move. Measured
+(``python benchmarks/bench_tangent.py``, docs/bench/tangent.txt): at τ = 0.1 the default's RMS
+surface distance is about half the radial move's at the same strength, with the same carriers
+marked and the same correlations after noise, smoothing, quantization and simplification; at
+τ = 0.05 the RMS falls further but local carriers stop converging (bunny 6 → 4, fandisk 5 → 3):
+a slide moves the mean-shift centres more than a move across does. This is the least-norm solution of the
 joint linear problem restricted to Cho's allocation of each bin's change over its vertices — the
 full least-norm problem over bin means (the issue's QP) was prototyped and dropped: its step moved
 hundreds of vertices across bin edges, which the power map by construction never does.
@@ -405,6 +417,7 @@ class EmbedReport:
     max_distortion: float | None = None  # the bound (fraction of the diagonal) it was embedded under
     max_rms: float | None = None         # the RMS budget (fraction of the diagonal), if one was set
     rms_distance: float | None = None    # Metro's RMS surface distance reached (with a budget)
+    tangent_cost: float = 1.0            # how the moves turned along the surface (1: radial)
 
     @property
     def n_regions(self) -> int:
@@ -429,6 +442,7 @@ class EmbedReport:
             "bbox_diagonal": self.bbox_diagonal,
             "max_distortion": self.max_distortion,
             "max_rms": self.max_rms,
+            "tangent_cost": self.tangent_cost,
             "rms_distance_relative": (None if self.rms_distance is None
                                       else self.rms_distance / self.bbox_diagonal),
             "n_tried": self.n_tried if self.n_tried is not None else self.n_regions,

@@ -214,6 +214,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         passes=res.steps, regions=tuple(reports),
         max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
         n_tried=len(specs) + with_global, max_distortion=params.max_distortion,
+        tangent_cost=params.tangent_cost,
     )
     return marked, report
 

@@ -242,7 +242,7 @@ def embed_regions(V0, F, bits, bin_bits, key, params: Params,
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
         passes=passes, regions=tuple(reports),
         max_displacement=float(np.linalg.norm(marked - V0, axis=1).max()), bbox_diagonal=diag,
-        max_distortion=params.max_distortion,
+        max_distortion=params.max_distortion, tangent_cost=params.tangent_cost,
     )
     return marked, report
 

@@ -87,6 +87,8 @@ def _cmd_batch(args) -> int:
         params["max_distortion"] = args.max_distortion
     if args.max_rms is not None:
         params["max_rms"] = args.max_rms
+    if args.tangent_cost is not None:
+        params["tangent_cost"] = args.tangent_cost
     _params(args)   # the same checks as a single command, before any work
     if args.payload is not None:
         from meshmark.payload import parse_hex

@@ -47,6 +47,8 @@ def _params(args, **extra):
         changes["max_distortion"] = args.max_distortion
     if getattr(args, "max_rms", None) is not None:
         changes["max_rms"] = args.max_rms
+    if getattr(args, "tangent_cost", None) is not None:
+        changes["tangent_cost"] = args.tangent_cost
     changes.update(extra)
     return Params(**changes)
 
@@ -73,6 +75,19 @@ def _percent(text: str) -> float:
     value = _percent_or_none(text)
     if value is None:
         raise argparse.ArgumentTypeError("must be a percentage in (0, 100)")
+    return value
+
+
+def _tangent_cost(text: str) -> float:
+    """``--tangent-cost``: a number in (0, 1]."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and 0 < value <= 1):
+        raise argparse.ArgumentTypeError(f"must lie in (0, 1], not {text!r}")
     return value
 
 
@@ -141,6 +156,11 @@ def _add_distortion_option(p) -> None:
                    help="RMS distortion budget, percent of the diagonal (Metro's RMS surface "
                         "distance): the strength is lowered until the mark fits it; exit 2 if "
                         "it cannot (default: no budget)")
+    p.add_argument("--tangent-cost", type=_tangent_cost, default=None, metavar="T",
+                   help="cost of moving a vertex along the surface relative to across it, in "
+                        "(0, 1]: 1 is Cho's radial move; lower slides vertices along the surface, "
+                        "which changes the shape less for the same mark (default 0.1 for joint "
+                        "and local, 1 for salient and global)")
 
 
 def _add_mark_options(p, *, payload: bool) -> None:
