@@ -27,7 +27,7 @@ run() {
 SELECTED=("$@")
 run bench meshmark bench --quick --out docs
 run strength-0.1 meshmark bench --quick --strength 0.1 --out docs/strength-0.1
-run rd python benchmarks/bench_rd.py --strengths 0.03,0.06,0.1,0.2 --methods joint,joint:tangent_cost=1,salient,global,global:tangent_cost=0.1
+run rd python benchmarks/bench_rd.py --strengths 0.03,0.1,0.2 --methods joint,joint:tangent_cost=1,global
 run watermark python benchmarks/bench_watermark.py --no-igea
 run roundtrip python benchmarks/bench_roundtrip.py --payloads 10
 run false-positives python benchmarks/bench_false_positives.py --keys 1000

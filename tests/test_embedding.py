@@ -8,11 +8,13 @@ from shapes import bumpy
 
 from meshmark.embedding import (
     CarrierSpec,
+    clip_slides,
     embed_local,
     measure,
     move_directions,
     push,
     read_carrier,
+    slide_limits,
     solve_step,
 )
 from meshmark.search import choose_carriers, find_pairs
@@ -109,6 +111,37 @@ def test_solve_step_with_normals_moves_along_move_directions():
     np.testing.assert_array_equal(
         solve_step(40, [(idx, u, d, np.ones(40))], eps=0.02, normals=n, tangent_cost=1.0),
         solve_step(40, [(idx, u, d, np.ones(40))], eps=0.02))
+
+
+def test_slide_limits_are_a_fraction_of_the_smallest_triangle_height():
+    # a right triangle with legs 1 and 2 (twice its area: 2): the corner at the right angle sees
+    # the hypotenuse √5 at height 2/√5, the other two the legs 2 and 1 at heights 1 and 2
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 2, 0], [5, 5, 5]])
+    F = np.array([[0, 1, 2]])
+    lim = slide_limits(V, F, fraction=1.0)
+    np.testing.assert_allclose(lim[:3], [2 / np.sqrt(5), 1.0, 2.0])
+    assert np.isinf(lim[3])                     # a vertex of no face is not limited
+
+
+def test_clipped_slides_keep_the_move_across_and_flip_no_triangle():
+    V, F = bumpy(3)
+    normals = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    from meshmark.surface import vertex_areas_normals
+    n = vertex_areas_normals(V, F)[1]
+    rng = np.random.default_rng(4)
+    slide = rng.normal(size=V.shape)
+    slide -= np.einsum("ij,ij->i", slide, n)[:, None] * n
+    slide *= 0.2                                # far more than an edge: flips many triangles
+    across = 1e-3 * rng.normal(size=len(V))[:, None] * n
+    W = clip_slides(V + slide + across, V, n, slide_limits(V, F))
+    d = W - V
+    np.testing.assert_allclose(np.einsum("ij,ij->i", d, n)[:, None] * n, across, atol=1e-15)
+    after = np.cross(W[F[:, 1]] - W[F[:, 0]], W[F[:, 2]] - W[F[:, 0]])
+    assert (np.einsum("ij,ij->i", normals, after) > 0).all()
+    unclipped = V + slide + across
+    flipped = np.cross(unclipped[F[:, 1]] - unclipped[F[:, 0]],
+                       unclipped[F[:, 2]] - unclipped[F[:, 0]])
+    assert (np.einsum("ij,ij->i", normals, flipped) < 0).any()   # the test's slides did flip
 
 
 def test_embed_local_reads_back_every_bin_of_every_kept_carrier():

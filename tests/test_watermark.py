@@ -279,7 +279,7 @@ def test_the_rms_budget_is_never_exceeded(name):
     mesh = load_mesh(SHARED / f"{name}.ply")
     V, F = mesh.vertices, mesh.faces
     bits = np.random.default_rng(3).integers(0, 2, 64)
-    budget = 0.0002   # 0.02 % of the diagonal, about 40 % of the default's RMS
+    budget = 0.00015   # 0.015 % of the diagonal (issue 12's level), ~60 % of the default's RMS
     params = Params(max_rms=budget)
     W, report = embed_arrays(V, F, bits, key="rms", params=params)
     diag = float(np.linalg.norm(V.max(0) - V.min(0)))

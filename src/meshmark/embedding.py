@@ -17,7 +17,10 @@ each carrier, regularised where two constraints are nearly parallel) is a 3×3 s
     x = (ε·I + Σ t_j u_j u_jᵀ)⁻¹ Σ t_j d_j u_j.
 
 With one carrier this is Cho's radial move; with up to three independent ones it meets all of them
-exactly; with more it is their least-squares compromise.
+exactly; with more it is their least-squares compromise. This is the least-norm solution of the
+joint linear problem restricted to Cho's allocation of each bin's change over its vertices — the
+full least-norm problem over bin means (the issue's QP) was prototyped and dropped: its step moved
+hundreds of vertices across bin edges, which the power map by construction never does.
 
 **Moves along the surface.** The norm is what the detector reads, but the surface distance (Metro)
 and the look of the mesh measure only how far the *surface* moved — a vertex sliding along it
@@ -26,13 +29,13 @@ changes its norm, not the shape. So the regulariser ``ε|x|²`` is ``ε xᵀPx``
 move across. With one carrier the step is the move of least cost that changes the norm by d,
 ``d·P⁻¹u / (uᵀP⁻¹u)`` (:func:`move_directions`); τ = 1 is Cho's radial move. Measured
 (``python benchmarks/bench_tangent.py``, docs/bench/tangent.txt): at τ = 0.1 the default's RMS
-surface distance is about half the radial move's at the same strength, with the same carriers
-marked and the same correlations after noise, smoothing, quantization and simplification; at
-τ = 0.05 the RMS falls further but local carriers stop converging (bunny 6 → 4, fandisk 5 → 3):
-a slide moves the mean-shift centres more than a move across does. This is the least-norm solution of the
-joint linear problem restricted to Cho's allocation of each bin's change over its vertices — the
-full least-norm problem over bin means (the issue's QP) was prototyped and dropped: its step moved
-hundreds of vertices across bin edges, which the power map by construction never does.
+surface distance is about half the radial move's at the same strength, with about the same
+carriers marked and the same correlations after noise, smoothing, quantization and
+simplification; at τ = 0.05 the RMS falls further but fewer local carriers converge (a slide moves
+the mean-shift centres more than a move across does). A slide is limited to a fraction of the
+vertex's smallest triangle height (:func:`clip_slides`, ``SLIDE_FRACTION``), so that no slide flips
+a triangle: before the limit, τ = 0.1 flipped 20 of bimba's 17k faces (the radial move: 4), with
+it 1.
 
 **Following the geometry: a fixed point.** Moving vertices moves what the extractor measures — each
 carrier's mean-shift centre, partner, radius, axis and norm range. So the embedding iterates:
@@ -164,6 +167,48 @@ def solve_step(n, pushes, *, eps: float = 0.02, normals=None,
     return np.linalg.solve(M, bvec[..., None])[..., 0]
 
 
+#: A vertex slides along the surface at most this fraction of its smallest incident triangle
+#: height (the distance to the opposite edge), so that slides never flip a triangle: two corners
+#: sliding towards each other close at most 2 × 0.3 of the height. The move across the surface is
+#: not limited (it tilts a triangle, it does not flip it).
+SLIDE_FRACTION = 0.3
+
+
+def slide_limits(V0, F, fraction: float = SLIDE_FRACTION) -> np.ndarray:
+    """Per vertex, ``fraction`` × the smallest height of its incident triangles in V0 (inf for a
+    vertex of no face): how far :func:`clip_slides` lets it slide along the surface."""
+    V0 = np.asarray(V0, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    out = np.full(len(V0), np.inf)
+    if F.size == 0:
+        return out
+    P = V0[F]                                                   # (m, 3, 3)
+    twice_area = np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    for corner in range(3):
+        a, b = P[:, (corner + 1) % 3], P[:, (corner + 2) % 3]
+        opposite = np.linalg.norm(b - a, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            height = np.where(opposite > 0, twice_area / np.where(opposite > 0, opposite, 1.0), 0.0)
+        np.minimum.at(out, F[:, corner], height)
+    return fraction * out
+
+
+def clip_slides(V, V0, normals, limits) -> np.ndarray:
+    """``V`` with each vertex's displacement from ``V0`` split into its parts across the surface
+    (along the vertex normal of V0) and along it, the part along shortened to ``limits``
+    (:func:`slide_limits`)."""
+    d = V - V0
+    across = np.einsum("ij,ij->i", d, normals)[:, None] * normals
+    slide = d - across
+    length = np.linalg.norm(slide, axis=1)
+    over = length > limits
+    if not over.any():
+        return V
+    V = V.copy()
+    V[over] = V0[over] + across[over] + slide[over] * (limits[over] / length[over])[:, None]
+    return V
+
+
 def clip_moves(V, V0, limit: float | None) -> np.ndarray:
     """``V`` with every vertex's displacement from ``V0`` shortened to at most ``limit``.
 
@@ -269,6 +314,13 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     # the surface's normals, for moves along it: those of V0, for every step (a step moves a vertex
     # by a small fraction of an edge, its normal by a fraction of a degree)
     normals = None if tangent_cost == 1.0 else vertex_areas_normals(V0, F)[1]
+    slides = None if normals is None else slide_limits(V0, F)
+
+    def bounded(V):
+        """A step's positions within the distortion bound and, sliding, the slide limits."""
+        if slides is not None:
+            V = clip_slides(V, V0, normals, slides)
+        return clip_moves(V, V0, max_move)
     if geom0 is None:
         geom0 = geometry(analysis_surface(V0, F, smoothing, smoother=smoother), F, labels=labels)
     bin_bits = np.asarray(bin_bits)
@@ -337,7 +389,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 V = V0.copy()
                 V[gcar.vertices] += d[:, None] * move_directions(
                     u, None if normals is None else normals[gcar.vertices], tangent_cost)
-                V = clip_moves(V, V0, max_move)
+                V = bounded(V)
                 total_steps += 1
                 continue
             # Cho's fixed point can cycle on a small mesh (2.6k vertices: the margin went −2.0,
@@ -368,7 +420,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
             # a damped step: overlapping carriers' full steps overshoot each other and can cycle
             # (measured on bunny and spot: full steps left 1 of 4 and 2 of 5 carriers unconverged
             # after 10 steps, 0.7 × the step none)
-            V = clip_moves(V + damping * x, V0, max_move)
+            V = bounded(V + damping * x)
             total_steps += 1
         ok = [w >= accept for w in worst]
         result = LocalEmbedding(

@@ -65,7 +65,14 @@ from dataclasses import replace
 import numpy as np
 
 from meshmark.detection import Extraction, RegionBits, detect_from
-from meshmark.embedding import EmbedReport, RegionReport, clip_moves, move_directions
+from meshmark.embedding import (
+    EmbedReport,
+    RegionReport,
+    clip_moves,
+    clip_slides,
+    move_directions,
+    slide_limits,
+)
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
 from meshmark.mesh import surface_diagonal
@@ -126,6 +133,7 @@ def _mark(V0, F, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
     """
     V = V0.copy()
     normals = (vertex_areas_normals(V0, F)[1] if params.tangent_cost != 1.0 else None)
+    slides = None if normals is None else slide_limits(V0, F)
     for region in regions:
         if region.capacity < params.min_capacity:
             continue
@@ -136,6 +144,8 @@ def _mark(V0, F, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
         for _ in range(30):
             Q = _mark_region(P, region, bin_bits, centre, rng, strength, params,
                              None if normals is None else normals[region.vertices])
+            if slides is not None:  # slides that could flip a triangle shortened, as measured
+                Q = clip_slides(Q, P, normals[region.vertices], slides[region.vertices])
             held = params.centre in ("seed", "anchor") and region.seed_vertex >= 0
             new_centre = centre if held else centroid(Q, region.weights)
             new_rng = norm_range(Q, region.weights, new_centre, params)
