@@ -259,6 +259,22 @@ def test_moves_along_the_surface_cost_less_surface_distance_for_the_same_mark(me
     assert rms[0.1] < 0.8 * rms[1.0], rms
 
 
+ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
+
+
+@pytest.mark.skipif(not (ASSETS / "fuze.obj").is_file(), reason="../shared/assets not present")
+def test_a_coarse_mesh_the_slides_cannot_mark_is_marked_radially():
+    """fuze.obj (502 vertices): moves along the surface (the default's τ = 0.1) leave the global
+    carrier short within the distortion bound; the embedder then moves radially, says so in the
+    report, and the mark is found."""
+    mesh = load_mesh(ASSETS / "fuze.obj")
+    V, F = mesh.vertices, mesh.faces
+    bits = np.random.default_rng(0).integers(0, 2, 64)
+    W, report = embed_arrays(V, F, bits, key="distortion")
+    assert report.tangent_cost == 1.0 and report.n_marked_regions >= 1
+    assert detect_from(extract_arrays(W, F, key="distortion"), bits, Params()).detected
+
+
 def test_a_bound_no_mark_fits_in_is_refused_saying_so():
     from shapes import bumpy
 
