@@ -12,18 +12,15 @@ from meshmark.params import DEFAULT_STRENGTH, DEFAULT_TANGENT_COST, Params
 def test_defaults_follow_the_method(method):
     p = Params(method=method)
     assert p.strength == DEFAULT_STRENGTH[method]
-    assert p.tangent_cost == DEFAULT_TANGENT_COST[method]
-    # the published methods keep their radial move
-    assert (p.tangent_cost == 1.0) == (method in ("salient", "global"))
+    assert p.tangent_cost == DEFAULT_TANGENT_COST == 1.0   # Cho's radial move, every method
 
 
 def test_replace_moves_defaults_to_the_new_method_and_keeps_what_the_user_set():
-    p = Params(method="joint")
-    g = p.replace(method="global")
-    assert (g.strength, g.tangent_cost) == (DEFAULT_STRENGTH["global"], 1.0)
+    g = Params(method="local").replace(method="global")
+    assert g.strength == DEFAULT_STRENGTH["global"]
     mine = Params(method="joint", strength=0.07, tangent_cost=0.3).replace(method="global")
     assert (mine.strength, mine.tangent_cost) == (0.07, 0.3)
-    assert Params().to_dict()["tangent_cost"] == DEFAULT_TANGENT_COST["joint"]
+    assert Params().to_dict()["tangent_cost"] == 1.0
 
 
 @pytest.mark.parametrize("bad", [0.0, -0.1, 1.5, float("nan")])

@@ -243,8 +243,8 @@ def test_the_distortion_bound_holds_on_the_surface_and_is_reported(method):
 def test_moves_along_the_surface_cost_less_surface_distance_for_the_same_mark(method):
     """``tangent_cost`` < 1 turns the moves along the surface: at the same strength the mark is
     still found and reads every bit, while the surface (Metro's RMS) moves less than with Cho's
-    radial moves — the vertex norms change as much, the shape less. (Method "joint" uses it by
-    default, so every joint test runs it; docs/RD.md measures it on the shared meshes.)"""
+    radial moves — the vertex norms change as much, the shape less. (Method "joint" with it:
+    the fuze test below and tests/test_embedding.py; docs/RD.md measures it on shared meshes.)"""
     from shapes import bumpy
 
     V, F = bumpy(4, seed=12)
@@ -264,13 +264,13 @@ ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
 
 @pytest.mark.skipif(not (ASSETS / "fuze.obj").is_file(), reason="../shared/assets not present")
 def test_a_coarse_mesh_the_slides_cannot_mark_is_marked_radially():
-    """fuze.obj (502 vertices): moves along the surface (the default's τ = 0.1) leave the global
-    carrier short within the distortion bound; the embedder then moves radially, says so in the
-    report, and the mark is found."""
+    """fuze.obj (502 vertices): moves along the surface (τ = 0.1) leave the global carrier short
+    within the distortion bound; the embedder then moves radially, says so in the report, and
+    the mark is found."""
     mesh = load_mesh(ASSETS / "fuze.obj")
     V, F = mesh.vertices, mesh.faces
     bits = np.random.default_rng(0).integers(0, 2, 64)
-    W, report = embed_arrays(V, F, bits, key="distortion")
+    W, report = embed_arrays(V, F, bits, key="distortion", params=Params(tangent_cost=0.1))
     assert report.tangent_cost == 1.0 and report.n_marked_regions >= 1
     assert detect_from(extract_arrays(W, F, key="distortion"), bits, Params()).detected
 

@@ -27,15 +27,17 @@ and the look of the mesh measure only how far the *surface* moved — a vertex s
 changes its norm, not the shape. So the regulariser ``ε|x|²`` is ``ε xᵀPx`` with
 ``P = n nᵀ + τ (I − n nᵀ)`` (n the vertex normal, τ = ``Params.tangent_cost``): a slide costs τ of a
 move across. With one carrier the step is the move of least cost that changes the norm by d,
-``d·P⁻¹u / (uᵀP⁻¹u)`` (:func:`move_directions`); τ = 1 is Cho's radial move. Measured
-(``python benchmarks/bench_tangent.py``, docs/bench/tangent.txt): at τ = 0.1 the default's RMS
-surface distance is about half the radial move's at the same strength, with about the same
-carriers marked and the same correlations after noise, smoothing, quantization and
-simplification; at τ = 0.05 the RMS falls further but fewer local carriers converge (a slide moves
-the mean-shift centres more than a move across does). A slide is limited to a fraction of the
-vertex's smallest triangle height (:func:`clip_slides`, ``SLIDE_FRACTION``), so that no slide flips
-a triangle: before the limit, τ = 0.1 flipped 20 of bimba's 17k faces (the radial move: 4), with
-it 1.
+``d·P⁻¹u / (uᵀP⁻¹u)`` (:func:`move_directions`); τ = 1 is Cho's radial move and the default.
+Measured (docs/crop-carriers.md "Moves along the surface"): at τ = 0.1 method joint's RMS surface
+distance is about half the radial move's at the same strength, and at equal RMS it reads higher
+after noise, smoothing, quantization and simplification on six shared meshes (docs/RD.md); but
+sliding moves the local carriers' mean-shift centres more than a move across does, so fewer of
+them converge on CAD-like meshes (fandisk 5 → 4, casting 3 → 1 carriers) and the crop benchmark
+lost 34 of 480 crops — which is why it is not the default. A slide is limited to a fraction of
+the vertex's smallest triangle height (:func:`clip_slides`, ``SLIDE_FRACTION``), so that no slide
+flips a triangle: before the limit, τ = 0.1 flipped 20 of bimba's 17k faces (the radial move: 4),
+with it 1. When sliding marks nothing (a coarse mesh, the moves clipped to the distortion bound),
+:func:`meshmark.joint.embed_carriers` embeds again radially.
 
 **Following the geometry: a fixed point.** Moving vertices moves what the extractor measures — each
 carrier's mean-shift centre, partner, radius, axis and norm range. So the embedding iterates:

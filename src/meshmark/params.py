@@ -21,10 +21,11 @@ DEFAULT_STRENGTH = {"salient": 0.2, "global": 0.2, "local": 0.1, "joint": 0.2}
 LOCAL_SHARE = 0.5
 #: The default distortion bound (Hausdorff distance / bounding-box diagonal), see ``max_distortion``.
 DEFAULT_MAX_DISTORTION = 0.002
-#: The cost of a vertex move along the surface relative to one across it, when none is given
-#: (``tangent_cost``): the published methods keep their radial move (1); the crop-resilient ones move
-#: vertices mostly along the surface, which changes its shape — what Metro and the eye see — least.
-DEFAULT_TANGENT_COST = {"salient": 1.0, "global": 1.0, "local": 0.1, "joint": 0.1}
+#: The cost of a vertex move along the surface relative to one across it (``tangent_cost``). 1 (Cho's
+#: radial move) for every method: 0.1 halves the RMS distortion at the same strength but, measured
+#: with the crop benchmark, loses local carriers on CAD-like meshes (fandisk 5 → 4, casting 3 → 1)
+#: and with them 34 of 480 crops on six meshes (docs/crop-carriers.md "Moves along the surface").
+DEFAULT_TANGENT_COST = 1.0
 
 
 @dataclass(frozen=True)
@@ -118,8 +119,8 @@ class Params:
         the carrier's origin, τ this), see :func:`meshmark.embedding.move_directions`. 1 is Cho's
         radial move; below 1 the move turns along the surface, which the surface distance (Metro's
         RMS) and the face normals hardly see, while the vertex norms the detector reads change as
-        much. Only the embedding uses it (a detector needs no setting). None: the method's default
-        (:data:`DEFAULT_TANGENT_COST`).
+        much. Only the embedding uses it (a detector needs no setting). Default
+        :data:`DEFAULT_TANGENT_COST`.
     """
 
     method: str = "joint"
@@ -149,7 +150,7 @@ class Params:
     local_order: str = "smallest"
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
     max_rms: float | None = None
-    tangent_cost: float | None = None
+    tangent_cost: float = DEFAULT_TANGENT_COST
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
@@ -159,8 +160,6 @@ class Params:
                                     f"not {getattr(self, name)!r}")
         if self.strength is None:
             object.__setattr__(self, "strength", DEFAULT_STRENGTH[self.method])
-        if self.tangent_cost is None:
-            object.__setattr__(self, "tangent_cost", DEFAULT_TANGENT_COST[self.method])
         if not (0.0 < float(self.tangent_cost) <= 1.0):
             raise MeshmarkError(f"tangent cost must lie in (0, 1], not {self.tangent_cost}")
         if not (isinstance(self.n_bits, int) and 1 <= self.n_bits <= 4096):
@@ -210,14 +209,10 @@ class Params:
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated). Changing the method without giving a
-        strength (or tangent cost) keeps one set by the user and moves a default one to the new
-        method's."""
+        strength keeps a strength set by the user and moves a default one to the new method's."""
         if ("method" in changes and "strength" not in changes
                 and self.strength == DEFAULT_STRENGTH[self.method]):
             changes["strength"] = None
-        if ("method" in changes and "tangent_cost" not in changes
-                and self.tangent_cost == DEFAULT_TANGENT_COST[self.method]):
-            changes["tangent_cost"] = None
         return replace(self, **changes)
 
     def to_dict(self) -> dict:

@@ -159,8 +159,9 @@ def _add_distortion_option(p) -> None:
     p.add_argument("--tangent-cost", type=_tangent_cost, default=None, metavar="T",
                    help="cost of moving a vertex along the surface relative to across it, in "
                         "(0, 1]: 1 is Cho's radial move; lower slides vertices along the surface, "
-                        "which changes the shape less for the same mark (default 0.1 for joint "
-                        "and local, 1 for salient and global)")
+                        "which changes the shape less for the same mark: about half the RMS "
+                        "distortion at 0.1, with fewer local carriers marked on CAD-like meshes "
+                        "(default 1)")
 
 
 def _add_mark_options(p, *, payload: bool) -> None:
