@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import provenance  # benchmarks/provenance.py (the script's directory is on the path)
+from bench_rd import normal_change
 
 from meshmark import attacks
 from meshmark.errors import MeshmarkError
@@ -48,19 +49,6 @@ ATTACKS = {
     "simp 70": lambda V, F: attacks.simplify(V, F, 0.7),
     "remesh": _remesh,
 }
-
-
-def normal_change(V, F, W) -> tuple[float, int]:
-    """Mean angle (degrees) between each face's normal before and after; faces turned > 90°."""
-    def normals(X):
-        n = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
-        length = np.linalg.norm(n, axis=1)
-        return n / np.where(length > 0, length, 1.0)[:, None], length > 0
-    a, ok_a = normals(V)
-    b, ok_b = normals(W)
-    ok = ok_a & ok_b
-    ang = np.degrees(np.arccos(np.clip(np.sum(a[ok] * b[ok], axis=1), -1.0, 1.0)))
-    return float(ang.mean()), int((ang > 90.0).sum())
 
 
 def main() -> None:
@@ -92,7 +80,7 @@ def main() -> None:
                 continue
             te = time.perf_counter() - t0
             d = surface_distances(V, F, W, F, n_samples=100_000)
-            mean_deg, flipped = normal_change(V, F, W)
+            mean_deg, _, flipped = normal_change(V, F, W)
             cells = []
             for attack in ATTACKS.values():
                 Va, Fa = attack(W, F)
