@@ -132,9 +132,9 @@ def move_directions(u, normals, tangent_cost: float) -> np.ndarray:
     along it. The detector reads vertex norms, which a slide changes as much as a move across;
     the surface distance (Metro's RMS and Hausdorff distance) and the face normals — what a viewer
     sees — measure mostly the move across. τ < 1 makes the across part dearer, so the move turns
-    along the surface (τ → 0: all along it, where ``u`` is not normal to the surface). Measured on
-    five shared meshes with method global (docs/RD.md "Moves along the surface"): at τ = 0.1 the
-    RMS falls 40–55 % at the same α, the correlations after noise, smoothing, quantization and
+    along the surface (τ → 0: all along it, where ``u`` is not normal to the surface). Measured
+    with method joint on six shared meshes (docs/crop-carriers.md "Moves along the surface"): at
+    τ = 0.1 the RMS halves at the same α, the correlations after noise, smoothing, quantization and
     simplification about as before. Slides are bounded: ``|w| ≤ (1 + τ) / (2√τ)`` (1.74 at
     τ = 0.1). A vertex with no normal (isolated) moves radially. ``tangent_cost`` 1 returns ``u``.
     """
@@ -201,14 +201,23 @@ def clip_slides(V, V0, normals, limits) -> np.ndarray:
     (:func:`slide_limits`)."""
     d = V - V0
     across = np.einsum("ij,ij->i", d, normals)[:, None] * normals
-    slide = d - across
-    length = np.linalg.norm(slide, axis=1)
-    over = length > limits
-    if not over.any():
+    over, slide = _shortened(d - across, limits)
+    if over is None:
         return V
     V = V.copy()
-    V[over] = V0[over] + across[over] + slide[over] * (limits[over] / length[over])[:, None]
+    V[over] = V0[over] + across[over] + slide
     return V
+
+
+def _shortened(d, limit):
+    """``(over, rows)``: the rows of ``d`` longer than ``limit`` (scalar or per row) and those rows
+    scaled down to it; ``(None, None)`` when none is longer. Only those rows change, so the
+    callers leave every other position exactly as it was."""
+    n = np.linalg.norm(d, axis=1)
+    over = n > limit
+    if not over.any():
+        return None, None
+    return over, d[over] * (np.broadcast_to(limit, n.shape)[over] / n[over])[:, None]
 
 
 def clip_moves(V, V0, limit: float | None) -> np.ndarray:
@@ -222,13 +231,11 @@ def clip_moves(V, V0, limit: float | None) -> np.ndarray:
     """
     if limit is None:
         return V
-    d = V - V0
-    n = np.linalg.norm(d, axis=1)
-    over = n > limit
-    if not over.any():
+    over, d = _shortened(V - V0, limit)
+    if over is None:
         return V
     V = V.copy()
-    V[over] = V0[over] + d[over] * (limit / n[over])[:, None]
+    V[over] = V0[over] + d
     return V
 
 

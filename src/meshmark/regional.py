@@ -122,7 +122,7 @@ def _mark_region(P, region: Region, bin_bits, centre, rng, strength, params: Par
     return centre + d * scale[:, None]
 
 
-def _mark(V0, F, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
+def _mark(V0, regions, bin_bits, params: Params, boost=None, surface=None) -> np.ndarray:
     """Mark the original positions V0 region by region with the given geometry.
 
     Moving vertices radially moves the region's centroid and its norm quantiles, which the extractor
@@ -130,10 +130,10 @@ def _mark(V0, F, regions, bin_bits, params: Params, boost=None) -> np.ndarray:
     ``(c, range) = measure(mark(V0; c, range))`` by iteration: a few steps, since the map is
     continuous (ρ̃ = 0 and 1 are fixed points of the in-bin power map) and its shift is far below a
     bin width. The extractor, measuring the marked region, then finds the centre and range used.
+    ``surface``: V0's vertex normals and slide limits when the moves slide (``tangent_cost`` < 1).
     """
     V = V0.copy()
-    normals = (vertex_areas_normals(V0, F)[1] if params.tangent_cost != 1.0 else None)
-    slides = None if normals is None else slide_limits(V0, F)
+    normals, slides = surface if surface is not None else (None, None)
     for region in regions:
         if region.capacity < params.min_capacity:
             continue
@@ -197,12 +197,15 @@ def embed_regions(V0, F, bits, bin_bits, key, params: Params,
     diag = surface_diagonal(V0, F)
     limit = params.move_limit(diag)
     boost = _Boosts(radius=0.05 * diag, n_bits=params.n_bits)
+    # sliding moves: the original's normals and slide limits, once for every pass
+    surface = ((vertex_areas_normals(V0, F)[1], slide_limits(V0, F))
+               if params.tangent_cost != 1.0 else None)
     best = None  # (errors, passes, marked, found, readings): the pass to keep
     for passes in range(1, params.embed_passes + 1):
         if progress:
             progress(f"embedding (pass {passes})")
         # the distortion bound: clipped moves leave some bins short, which the next pass boosts
-        marked = clip_moves(_mark(V0, F, regions, bin_bits, params, boost), V0, limit)
+        marked = clip_moves(_mark(V0, regions, bin_bits, params, boost, surface), V0, limit)
         if progress:
             progress(f"verifying (pass {passes})")
         found = analyse(marked, F, params, progress=None)
