@@ -95,24 +95,6 @@ def test_move_directions_change_the_norm_as_asked_at_least_cost(tau):
     np.testing.assert_allclose(move_directions(u[:3], np.zeros((3, 3)), tau), u[:3], atol=1e-12)
 
 
-def test_solve_step_with_normals_moves_along_move_directions():
-    rng = np.random.default_rng(3)
-    u, n = _unit(rng.normal(size=(40, 3))), _unit(rng.normal(size=(40, 3)))
-    d = rng.normal(size=40)
-    idx = np.arange(40)
-    # one carrier: x = P⁻¹u d / (ε + uᵀP⁻¹u) (Sherman–Morrison) — the direction of least cost,
-    # damped by ε as the radial step is
-    x = solve_step(40, [(idx, u, d, np.ones(40))], eps=0.02, normals=n, tangent_cost=0.1)
-    un = np.einsum("ij,ij->i", u, n)
-    s = un**2 + (1 - un**2) / 0.1                       # uᵀP⁻¹u
-    np.testing.assert_allclose(x, (d * s / (0.02 + s))[:, None] * move_directions(u, n, 0.1),
-                               atol=1e-13)
-    # τ = 1 is the radial step whatever the normals
-    np.testing.assert_array_equal(
-        solve_step(40, [(idx, u, d, np.ones(40))], eps=0.02, normals=n, tangent_cost=1.0),
-        solve_step(40, [(idx, u, d, np.ones(40))], eps=0.02))
-
-
 def test_slide_limits_are_a_fraction_of_the_smallest_triangle_height():
     # a right triangle with legs 1 and 2 (twice its area: 2): the corner at the right angle sees
     # the hypotenuse √5 at height 2/√5, the other two the legs 2 and 1 at heights 1 and 2
@@ -173,3 +155,6 @@ def test_embed_local_reads_back_every_bin_of_every_kept_carrier():
     r0 = read_carrier(V, car0, 32, min_count=5, variant="mean", strength=0.1)
     assert 4 <= int((r0.bits != bits)[~r0.erased].sum()) <= 28
     assert np.linalg.norm(res.V - V, axis=1).max() < 0.01 * D
+    # local carriers move radially whatever the tangent cost (it turns the global carrier's moves)
+    again = embed_local(V, F, bits, specs, strength=0.1, min_count=5, tangent_cost=0.1)
+    np.testing.assert_array_equal(again.V, res.V)

@@ -24,19 +24,20 @@ hundreds of vertices across bin edges, which the power map by construction never
 
 **Moves along the surface.** The norm is what the detector reads, but the surface distance (Metro)
 and the look of the mesh measure only how far the *surface* moved — a vertex sliding along it
-changes its norm, not the shape. So the regulariser ``ε|x|²`` is ``ε xᵀPx`` with
-``P = n nᵀ + τ (I − n nᵀ)`` (n the vertex normal, τ = ``Params.tangent_cost``): a slide costs τ of a
-move across. With one carrier the step is the move of least cost that changes the norm by d,
-``d·P⁻¹u / (uᵀP⁻¹u)`` (:func:`move_directions`); τ = 1 is Cho's radial move and the default.
-Measured (docs/crop-carriers.md "Moves along the surface"): at τ = 0.1 method joint's RMS surface
-distance is about half the radial move's at the same strength, and at equal RMS it reads higher
-after noise, smoothing, quantization and simplification on six shared meshes (docs/RD.md); but
-sliding moves the local carriers' mean-shift centres more than a move across does, so fewer of
-them converge on CAD-like meshes (fandisk 5 → 4, casting 3 → 1 carriers) and the crop benchmark
-lost 34 of 480 crops — which is why it is not the default. A slide is limited to a fraction of
-the vertex's smallest triangle height (:func:`clip_slides`, ``SLIDE_FRACTION``), so that no slide
-flips a triangle: before the limit, τ = 0.1 flipped 20 of bimba's 17k faces (the radial move: 4),
-with it 1. When sliding marks nothing (a coarse mesh, the moves clipped to the distortion bound),
+changes its norm, not the shape. So a vertex may move by the step of least cost ``xᵀPx`` that
+changes its norm by d, ``P = n nᵀ + τ (I − n nᵀ)`` (n the vertex normal, τ =
+``Params.tangent_cost``): a slide costs τ of a move across, the move is ``d·P⁻¹u / (uᵀP⁻¹u)``
+(:func:`move_directions`), and τ = 1 is Cho's radial move. Only Cho's global carrier and the
+salient/global methods' regions slide: the local carriers' joint steps stay radial, because a
+slide moves the local carriers' mean-shift centres more than a move across does. Measured
+(docs/crop-carriers.md "Moves along the surface"): with every move sliding at τ = 0.1, method
+joint's RMS surface distance halves at the same strength, but fewer local carriers converge on
+CAD-like meshes (fandisk 5 → 4, casting 3 → 1) and the crop benchmark lost 34 of 480 crops; with the
+global carrier sliding and the local carriers radial, RMS falls by a third to a half and crops
+stay as the radial move's. A slide is limited to a fraction of the vertex's smallest triangle
+height (:func:`clip_slides`, ``SLIDE_FRACTION``), so that no slide flips a triangle: before the
+limit, τ = 0.1 flipped 20 of bimba's 17k faces (the radial move: 4), with it 1. When sliding marks
+nothing (a coarse mesh, the moves clipped to the distortion bound),
 :func:`meshmark.joint.embed_carriers` embeds again radially.
 
 **Following the geometry: a fixed point.** Moving vertices moves what the extractor measures — each
@@ -147,21 +148,15 @@ def move_directions(u, normals, tangent_cost: float) -> np.ndarray:
     return pinv_u / np.einsum("ij,ij->i", u, pinv_u)[:, None]
 
 
-def solve_step(n, pushes, *, eps: float = 0.02, normals=None,
-               tangent_cost: float = 1.0) -> np.ndarray:
+def solve_step(n, pushes, *, eps: float = 0.02) -> np.ndarray:
     """One linearised joint step (module doc): the per-vertex least-norm displacement.
 
     ``pushes``: ``(vertices, u (r,3), d (r,), t (r,))`` per carrier. Minimises
-    ``Σ_v [Σ_j t_j (u_j·x_v − d_j)² + ε x_vᵀ P_v x_v]``, a 3×3 solve per vertex:
-    ``x = (εP + Σ t u uᵀ)⁻¹ Σ t d u``, with ``P = I`` (Cho's radial moves) or, given ``normals``
-    (n, 3) and ``tangent_cost`` τ < 1, ``P = n nᵀ + τ (I − n nᵀ)`` (:func:`move_directions`: with
-    one carrier the move is ``δ·w``, damped by ``ε``). Returns (n, 3).
+    ``Σ_v [Σ_j t_j (u_j·x_v − d_j)² + ε |x_v|²]``, a 3×3 solve per vertex:
+    ``x = (εI + Σ t u uᵀ)⁻¹ Σ t d u`` (with one carrier Cho's radial move, damped by ``ε``).
+    Returns (n, 3).
     """
-    if normals is None or tangent_cost == 1.0:
-        M = np.broadcast_to(eps * np.eye(3), (n, 3, 3)).copy()
-    else:
-        nn = np.asarray(normals, dtype=np.float64)
-        M = eps * (tangent_cost * np.eye(3) + (1.0 - tangent_cost) * nn[:, :, None] * nn[:, None, :])
+    M = np.broadcast_to(eps * np.eye(3), (n, 3, 3)).copy()
     bvec = np.zeros((n, 3))
     for idx, u, d, t in pushes:
         M[idx] += t[:, None, None] * u[:, :, None] * u[:, None, :]
@@ -312,17 +307,20 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     ``GLOBAL_HOLD`` of its target in the local carriers' per-vertex solves, on the vertices outside
     them (module doc). The loop stops when every local bin reads with margin 0.95 and every global
     one with ``GLOBAL_MARGIN`` (or the global margin has stalled, ``STALL_STEPS``). The global
-    carrier is never dropped. ``tangent_cost``: how moves turn along the surface
-    (:func:`move_directions`, the normals of V0; 1: radial). ``progress(stage)`` is told each step.
+    carrier is never dropped. ``tangent_cost``: how the global carrier's moves turn along the surface
+    (:func:`move_directions`, the normals of V0; 1: radial); the local carriers' joint steps are
+    radial (module doc), clipped like every step to the slide limits when the global carrier
+    slides. ``progress(stage)`` is told each step.
     """
     V0 = np.asarray(V0, dtype=np.float64)
     # one symbolic factorisation of the smoothing step for every step of every round
     if smoother is None or not smoother.serves(F, len(V0), smoothing):
         smoother = Smoother(F, len(V0), smoothing)
     labels = component_labels(F, len(V0))   # the faces' components, for every step's diagonal
-    # the surface's normals, for moves along it: those of V0, for every step (a step moves a vertex
-    # by a small fraction of an edge, its normal by a fraction of a degree)
-    normals = None if tangent_cost == 1.0 else vertex_areas_normals(V0, F)[1]
+    # the surface's normals, for the global carrier's moves along it: those of V0, for every step
+    # (a step moves a vertex by a small fraction of an edge, its normal by a fraction of a degree)
+    sliding = global_carrier is not None and tangent_cost != 1.0
+    normals = vertex_areas_normals(V0, F)[1] if sliding else None
     slides = None if normals is None else slide_limits(V0, F)
 
     def bounded(V):
@@ -425,7 +423,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 d, u = push(V, car, bin_bits, a, min_count=0.6 * min_count, variant=variant)
                 t = car.taper if car.taper is not None else 1.0 - cover[car.vertices]
                 pushes.append((car.vertices, u, d, t))
-            x = solve_step(len(V), pushes, eps=eps, normals=normals, tangent_cost=tangent_cost)
+            x = solve_step(len(V), pushes, eps=eps)
             # a damped step: overlapping carriers' full steps overshoot each other and can cycle
             # (measured on bunny and spot: full steps left 1 of 4 and 2 of 5 carriers unconverged
             # after 10 steps, 0.7 × the step none)
