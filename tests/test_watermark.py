@@ -263,13 +263,27 @@ ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
 
 
 @pytest.mark.skipif(not (ASSETS / "fuze.obj").is_file(), reason="../shared/assets not present")
-def test_a_coarse_mesh_the_slides_cannot_mark_is_marked_radially():
-    """fuze.obj (502 vertices): moves along the surface (τ = 0.1) leave the global carrier short
-    within the distortion bound; the embedder then moves radially, says so in the report, and
-    the mark is found."""
+def test_a_coarse_mesh_is_marked_with_sliding_moves_or_else_radially(monkeypatch):
+    """fuze.obj (502 vertices, the global carrier alone): the global carrier's moves slide at
+    τ = 0.1 and the mark is found. Where sliding marks nothing, the embedder moves radially and
+    the report says so — forced here by an embedding that fails whenever the moves slide."""
+    import meshmark.joint as joint
+
     mesh = load_mesh(ASSETS / "fuze.obj")
     V, F = mesh.vertices, mesh.faces
     bits = np.random.default_rng(0).integers(0, 2, 64)
+    W, report = embed_arrays(V, F, bits, key="distortion", params=Params(tangent_cost=0.1))
+    assert report.tangent_cost == 0.1 and report.n_marked_regions >= 1
+    assert detect_from(extract_arrays(W, F, key="distortion"), bits, Params()).detected
+    real = joint.embed_local
+
+    def no_slides(V0, F, *args, tangent_cost=1.0, **kw):
+        res = real(V0, F, *args, tangent_cost=tangent_cost, **kw)
+        return res if tangent_cost == 1.0 else res.__class__(
+            V=np.array(V0, dtype=float), specs=(), dropped=len(res.specs), steps=res.steps,
+            geom=res.geom)
+
+    monkeypatch.setattr(joint, "embed_local", no_slides)
     W, report = embed_arrays(V, F, bits, key="distortion", params=Params(tangent_cost=0.1))
     assert report.tangent_cost == 1.0 and report.n_marked_regions >= 1
     assert detect_from(extract_arrays(W, F, key="distortion"), bits, Params()).detected

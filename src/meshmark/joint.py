@@ -204,9 +204,9 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
             res, marked, reports, _ = alone
     if not reports and params.tangent_cost < 1.0:
         # Slides are up to (1 + τ)/(2√τ) × the radial move and are clipped to the triangle heights
-        # and the distortion bound first; on a coarse mesh (fuze.obj, 502 vertices: nothing
-        # marked at τ = 0.1) that can leave the mark short where Cho's radial move carries it.
-        # Then the radial move (the report states the tangent cost used).
+        # and the distortion bound first; on a coarse mesh that can leave the mark short where
+        # Cho's radial move carries it (fuze.obj, 502 vertices, while the global carrier's hold
+        # rows slid too). Then the radial move (the report states the tangent cost used).
         if progress:
             progress("moves along the surface could not carry the mark: moving radially")
         return embed_carriers(V0, F, bits, bin_bits, key, params.replace(tangent_cost=1.0),
