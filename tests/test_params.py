@@ -12,7 +12,9 @@ from meshmark.params import DEFAULT_STRENGTH, DEFAULT_TANGENT_COST, Params
 def test_defaults_follow_the_method(method):
     p = Params(method=method)
     assert p.strength == DEFAULT_STRENGTH[method]
-    assert p.tangent_cost == DEFAULT_TANGENT_COST == 1.0   # Cho's radial move, every method
+    assert p.tangent_cost == DEFAULT_TANGENT_COST[method]
+    if method != "joint":
+        assert p.tangent_cost == 1.0    # Cho's radial move: the paper's and Cho's methods unchanged
 
 
 def test_replace_moves_defaults_to_the_new_method_and_keeps_what_the_user_set():
@@ -20,7 +22,16 @@ def test_replace_moves_defaults_to_the_new_method_and_keeps_what_the_user_set():
     assert g.strength == DEFAULT_STRENGTH["global"]
     mine = Params(method="joint", strength=0.07, tangent_cost=0.3).replace(method="global")
     assert (mine.strength, mine.tangent_cost) == (0.07, 0.3)
-    assert Params().to_dict()["tangent_cost"] == 1.0
+    assert Params().replace(method="global").tangent_cost == 1.0
+    assert Params(method="global").replace(method="joint").tangent_cost == DEFAULT_TANGENT_COST["joint"]
+    assert Params().to_dict()["tangent_cost"] == DEFAULT_TANGENT_COST["joint"]
+
+
+def test_method_local_refuses_a_tangent_cost_it_would_not_use():
+    with pytest.raises(MeshmarkError, match="move radially"):
+        Params(method="local", tangent_cost=0.1)
+    with pytest.raises(MeshmarkError, match="move radially"):
+        Params(method="joint", tangent_cost=0.1).replace(method="local")
 
 
 @pytest.mark.parametrize("bad", [0.0, -0.1, 1.5, float("nan")])

@@ -21,11 +21,12 @@ DEFAULT_STRENGTH = {"salient": 0.2, "global": 0.2, "local": 0.1, "joint": 0.2}
 LOCAL_SHARE = 0.5
 #: The default distortion bound (Hausdorff distance / bounding-box diagonal), see ``max_distortion``.
 DEFAULT_MAX_DISTORTION = 0.002
-#: The cost of a vertex move along the surface relative to one across it (``tangent_cost``). 1 (Cho's
-#: radial move) for every method: 0.1 halves the RMS distortion at the same strength but, measured
-#: with the crop benchmark, loses local carriers on CAD-like meshes (fandisk 5 → 4, casting 3 → 1)
-#: and with them 34 of 480 crops on six meshes (docs/crop-carriers.md "Moves along the surface").
-DEFAULT_TANGENT_COST = 1.0
+#: The cost of a vertex move along the surface relative to one across it (``tangent_cost``) when
+#: none is given, per method. 1 is Cho's radial move: the salient and global methods keep it, so that
+#: they mean what the paper and Cho measured. Method joint's local carriers always move radially
+#: (sliding them lost local carriers on CAD-like meshes, fandisk 5 → 4, casting 3 → 1, and 34 of
+#: 480 crops: docs/crop-carriers.md "Moves along the surface"); this sets how its global carrier moves.
+DEFAULT_TANGENT_COST = {"salient": 1.0, "global": 1.0, "local": 1.0, "joint": 1.0}
 
 
 @dataclass(frozen=True)
@@ -150,7 +151,7 @@ class Params:
     local_order: str = "smallest"
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
     max_rms: float | None = None
-    tangent_cost: float = DEFAULT_TANGENT_COST
+    tangent_cost: float | None = None
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
@@ -160,6 +161,11 @@ class Params:
                                     f"not {getattr(self, name)!r}")
         if self.strength is None:
             object.__setattr__(self, "strength", DEFAULT_STRENGTH[self.method])
+        if self.tangent_cost is None:
+            object.__setattr__(self, "tangent_cost", DEFAULT_TANGENT_COST[self.method])
+        if self.method == "local" and self.tangent_cost != 1.0:
+            raise MeshmarkError("tangent cost applies to the global carrier and regions; method "
+                                "local's carriers move radially")
         if not (0.0 < float(self.tangent_cost) <= 1.0):
             raise MeshmarkError(f"tangent cost must lie in (0, 1], not {self.tangent_cost}")
         if not (isinstance(self.n_bits, int) and 1 <= self.n_bits <= 4096):
@@ -209,10 +215,12 @@ class Params:
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated). Changing the method without giving a
-        strength keeps a strength set by the user and moves a default one to the new method's."""
-        if ("method" in changes and "strength" not in changes
-                and self.strength == DEFAULT_STRENGTH[self.method]):
-            changes["strength"] = None
+        strength (tangent cost) keeps one set by the user and moves a default one to the new method's."""
+        if "method" in changes:
+            for name, default in (("strength", DEFAULT_STRENGTH), ("tangent_cost",
+                                                                  DEFAULT_TANGENT_COST)):
+                if name not in changes and getattr(self, name) == default[self.method]:
+                    changes[name] = None
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
