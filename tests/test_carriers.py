@@ -86,6 +86,33 @@ def test_mean_shift_on_a_sphere_moves_only_radially():
     assert np.ptp(r) < 2e-3 and 0.85 < r.min() and r.max() < 0.99
 
 
+@pytest.mark.parametrize("offset", [0.0, 1e3])
+def test_ball_jacobian_matches_finite_differences(offset):
+    """The one-pass ∂m/∂c, ∂m/∂R of the tapered ball mean (Newton's steps in the pair search)
+    against central differences of the mean itself — also on a mesh far from the origin, where
+    sums of raw positions would cancel."""
+    from meshmark.carriers import _ball_jacobian, _ball_moments
+
+    V, F = bumpy(4, seed=3)
+    g = geometry(V + offset, F)
+    lo, cell, dims, start, order = g.grid
+    c, R, inner = g.V[17] + 0.05, 0.6, 0.7
+    m, Jc, JR = np.empty(3), np.empty((3, 3)), np.empty(3)
+    assert _ball_jacobian(g.V, g.area, lo, cell, dims, start, order, c, R, inner, m, Jc, JR)
+
+    def mean(c, R):
+        sw, sx, sy, sz = _ball_moments(g.V, g.area, lo, cell, dims, start, order, c, R, inner)
+        return np.array([sx, sy, sz]) / sw
+
+    np.testing.assert_allclose(m, mean(c, R), rtol=0, atol=1e-12 * (1 + offset))
+    h = 1e-6
+    num_c = np.column_stack([(mean(c + h * e, R) - mean(c - h * e, R)) / (2 * h) for e in np.eye(3)])
+    num_R = (mean(c, R + h) - mean(c, R - h)) / (2 * h)
+    np.testing.assert_allclose(Jc, num_c, atol=2e-4)
+    np.testing.assert_allclose(JR, num_R, atol=2e-4)
+    assert np.abs(Jc).max() > 1e-2 and np.abs(JR).max() > 1e-2   # not trivially zero
+
+
 def test_mean_shift_of_an_empty_ball_is_nan():
     V, F = icosphere(3)
     g = geometry(V, F)

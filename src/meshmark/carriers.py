@@ -149,16 +149,18 @@ def _mean_shift_many(V, area, lo, cell, dims, start, order, starts, R, inner, it
 def _ball_jacobian(V, area, lo, cell, dims, start, order, c, R, inner, out_m, Jc, JR):
     """Mean ``m`` of the tapered ball B(c, R) and its derivatives ∂m/∂c (3×3) and ∂m/∂R (3,).
 
-    Only the taper band depends on c and R: w = a·τ(s), s = |v − c|/R, τ' = −1/(1 − inner) there.
-    Returns False when the ball is empty."""
-    sw, sx, sy, sz = _ball_moments(V, area, lo, cell, dims, start, order, c, R, inner)
-    if sw <= 0.0:
-        return False
-    out_m[0] = sx / sw
-    out_m[1] = sy / sw
-    out_m[2] = sz / sw
-    Jc[:, :] = 0.0
-    JR[:] = 0.0
+    Only the taper band depends on c and R: w = a·τ(s), s = |v − c|/R, τ' = −1/(1 − inner) there,
+    so ``∂m/∂c = Σ_band (v − m) ⊗ ∂w/∂c / Σw`` (and likewise for R). One pass over the ball: the
+    band's sums are taken of ``v − c`` (|v − c| < R, no cancellation however far the mesh lies
+    from the origin) and ``m − c`` is subtracted after. Returns False when the ball is empty."""
+    sw = 0.0
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    A = np.zeros((3, 3))     # Σ_band (v − c) ⊗ h_c,  h_c = −a τ' (v − c)/(d R)
+    hc = np.zeros(3)         # Σ_band h_c
+    B = np.zeros(3)          # Σ_band (v − c) h_R,    h_R = −a τ' s/R
+    hR = 0.0                 # Σ_band h_R
     i0, i1, j0, j1, k0, k1 = _cell_range(lo, cell, dims, c, R)
     slope = -1.0 / (1.0 - inner)
     R2 = R * R
@@ -173,31 +175,55 @@ def _ball_jacobian(V, area, lo, cell, dims, start, order, c, R, inner, out_m, Jc
                     dy = V[v, 1] - c[1]
                     dz = V[v, 2] - c[2]
                     d2 = dx * dx + dy * dy + dz * dz
-                    if d2 >= R2 or d2 <= inner2:
+                    if d2 >= R2:
+                        continue
+                    a = area[v]
+                    if d2 <= inner2:
+                        sw += a
+                        s0 += a * dx
+                        s1 += a * dy
+                        s2 += a * dz
                         continue
                     d = np.sqrt(d2)
-                    s = d / R
-                    # dw/dc = a τ' (−(v − c)/(d R)); dw/dR = a τ' (−s/R)
-                    g = area[v] * slope / sw
-                    gc0 = -g * dx / (d * R)
-                    gc1 = -g * dy / (d * R)
-                    gc2 = -g * dz / (d * R)
-                    gR = -g * s / R
-                    e0 = V[v, 0] - out_m[0]
-                    e1 = V[v, 1] - out_m[1]
-                    e2 = V[v, 2] - out_m[2]
-                    Jc[0, 0] += e0 * gc0
-                    Jc[0, 1] += e0 * gc1
-                    Jc[0, 2] += e0 * gc2
-                    Jc[1, 0] += e1 * gc0
-                    Jc[1, 1] += e1 * gc1
-                    Jc[1, 2] += e1 * gc2
-                    Jc[2, 0] += e2 * gc0
-                    Jc[2, 1] += e2 * gc1
-                    Jc[2, 2] += e2 * gc2
-                    JR[0] += e0 * gR
-                    JR[1] += e1 * gR
-                    JR[2] += e2 * gR
+                    sr = d / R
+                    w = a * (1.0 - sr) / (1.0 - inner)
+                    sw += w
+                    s0 += w * dx
+                    s1 += w * dy
+                    s2 += w * dz
+                    g = a * slope
+                    f = -g / (d * R)
+                    h0 = f * dx
+                    h1 = f * dy
+                    h2 = f * dz
+                    gR = -g * sr / R
+                    A[0, 0] += dx * h0
+                    A[0, 1] += dx * h1
+                    A[0, 2] += dx * h2
+                    A[1, 0] += dy * h0
+                    A[1, 1] += dy * h1
+                    A[1, 2] += dy * h2
+                    A[2, 0] += dz * h0
+                    A[2, 1] += dz * h1
+                    A[2, 2] += dz * h2
+                    hc[0] += h0
+                    hc[1] += h1
+                    hc[2] += h2
+                    B[0] += dx * gR
+                    B[1] += dy * gR
+                    B[2] += dz * gR
+                    hR += gR
+    if sw <= 0.0:
+        return False
+    e = np.empty(3)          # m − c
+    e[0] = s0 / sw
+    e[1] = s1 / sw
+    e[2] = s2 / sw
+    for a_ in range(3):
+        out_m[a_] = c[a_] + e[a_]
+        JR[a_] = (B[a_] - e[a_] * hR) / sw
+        for b_ in range(3):
+            Jc[a_, b_] = (A[a_, b_] - e[a_] * hc[b_]) / sw
     return True
 
 
