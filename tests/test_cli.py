@@ -41,7 +41,7 @@ def test_embed_writes_only_new_positions(marked):
     assert a.vertices.shape == b.vertices.shape and not np.array_equal(a.vertices, b.vertices)
     assert report["all_bits_read_back"] and report["payload"] == PAYLOAD
     assert report["max_displacement_relative"] < 0.003
-    assert report["tangent_cost"] == 1.0   # the default: Cho's radial move
+    assert report["tangent_cost"] == 0.1   # the default: the global carrier slides
 
 
 def test_tangent_cost_is_an_embed_option_the_report_states(tmp_path):

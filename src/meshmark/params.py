@@ -25,8 +25,9 @@ DEFAULT_MAX_DISTORTION = 0.002
 #: none is given, per method. 1 is Cho's radial move: the salient and global methods keep it, so that
 #: they mean what the paper and Cho measured. Method joint's local carriers always move radially
 #: (sliding them lost local carriers on CAD-like meshes, fandisk 5 → 4, casting 3 → 1, and 34 of
-#: 480 crops: docs/crop-carriers.md "Moves along the surface"); this sets how its global carrier moves.
-DEFAULT_TANGENT_COST = {"salient": 1.0, "global": 1.0, "local": 1.0, "joint": 1.0}
+#: 480 crops); its global carrier slides at 0.1, which cuts the RMS surface distance by a third to a
+#: half at the same strength and crops as many (docs/crop-carriers.md "Moves along the surface").
+DEFAULT_TANGENT_COST = {"salient": 1.0, "global": 1.0, "local": 1.0, "joint": 0.1}
 
 
 @dataclass(frozen=True)
