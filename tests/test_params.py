@@ -31,7 +31,7 @@ def test_method_local_refuses_a_tangent_cost_it_would_not_use():
     with pytest.raises(MeshmarkError, match="move radially"):
         Params(method="local", tangent_cost=0.1)
     with pytest.raises(MeshmarkError, match="move radially"):
-        Params(method="joint", tangent_cost=0.1).replace(method="local")
+        Params(method="joint", tangent_cost=0.3).replace(method="local")
 
 
 @pytest.mark.parametrize("bad", [0.0, -0.1, 1.5, float("nan")])
