@@ -77,6 +77,26 @@ def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked, ext
     assert ext.consensus_hex == report.payload
 
 
+def test_every_readings_decision_is_eq_15_and_its_exact_tails(marked, extraction):
+    """detect_from decides all readings at once; each one's correlation is eq. 15 over its read
+    bins and its p-values are the exact tails of that reading alone."""
+    from meshmark.statistics import correlation, margin_tail, null_tail_probability
+
+    bits = marked[3]
+    for payload in (bits, np.random.default_rng(4).integers(0, 2, 32)):
+        det = detect_from(extraction, payload, PARAMS)
+        assert len(det.regions) == len(extraction.regions) > 10
+        for r, d in zip(extraction.regions, det.regions, strict=True):
+            keep = ~r.erased
+            want = correlation(payload[keep], r.bits[keep]) if keep.sum() > 1 else 0.0
+            assert d.correlation == pytest.approx(want, abs=1e-12)
+            n1, m1 = int(payload[keep].sum()), int(r.bits[keep].sum())
+            p_corr = max(null_tail_probability(want, n1, int(keep.sum()) - n1),
+                         null_tail_probability(want, m1, int(keep.sum()) - m1))
+            assert d.p_correlation == p_corr
+            assert d.p_margin == margin_tail(payload, r.margin, r.erased)
+
+
 def test_unmarked_mesh_wrong_key_and_wrong_payload_are_not_detected(marked, extraction):
     V, F, W, bits, _ = marked
     assert not detect_arrays(V, F, bits, key=KEY, params=PARAMS).detected

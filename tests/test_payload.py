@@ -16,6 +16,25 @@ def test_hex_round_trip_and_bit_order():
     assert to_hex(parse_hex("0x0123456789ABCDEF")) == "0123456789abcdef"
 
 
+@given(st.lists(st.integers(0, 1), max_size=70))
+def test_hex_of_any_length_is_its_bits_left_padded_to_whole_digits(bits):
+    digits = to_hex(np.array(bits, dtype=np.int8))
+    assert len(digits) == (len(bits) + 3) // 4
+    assert int(digits or "0", 16) == int("".join(map(str, bits)) or "0", 2)
+
+
+@given(st.integers(0, 2**32 - 1), st.text(max_size=8))
+def test_stacked_readings_unscramble_as_each_alone(seed, key):
+    rng = np.random.default_rng(seed)
+    bins, margins = rng.integers(0, 2, (5, 64)).astype(np.int8), rng.normal(size=(5, 64))
+    schedule = key_schedule(key, 64)
+    stacked = unscramble(bins, key, schedule=schedule)
+    soft = unscramble(margins, key, signed=True, schedule=schedule)
+    for i in range(5):
+        assert np.array_equal(stacked[i], unscramble(bins[i], key))
+        assert np.array_equal(soft[i], unscramble(margins[i], key, signed=True))
+
+
 @pytest.mark.parametrize("bad", ["123", "0123456789abcdefa", "xyz0123456789abc", ""])
 def test_bad_hex_is_a_clear_error(bad):
     with pytest.raises(MeshmarkError, match="payload"):

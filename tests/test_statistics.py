@@ -10,6 +10,7 @@ from meshmark.statistics import (
     correlation,
     familywise,
     margin_tail,
+    margin_tails,
     null_tail_probability,
     sign_flip_tail,
     threshold,
@@ -99,3 +100,14 @@ def test_margin_tail_weights_bins_by_their_margin():
     m[:24] = -sign[:24]
     assert strong < 1e-9 and margin_tail(bits, m, none) > 1e-2
     assert margin_tail(bits, m, np.ones(64, bool)) == 1.0      # erased bins count nothing
+
+
+def test_margin_tails_of_a_stack_are_each_readings_margin_tail():
+    rng = np.random.default_rng(9)
+    bits = rng.integers(0, 2, 64)
+    margins, erased = rng.normal(size=(30, 64)), rng.random((30, 64)) < 0.1
+    margins[3] = np.where(bits == 1, 1.0, -1.0)                  # one marked reading
+    tails = margin_tails(bits, margins, erased)
+    assert tails.shape == (30,) and tails[3] < 1e-12
+    for k in range(30):
+        assert tails[k] == margin_tail(bits, margins[k], erased[k])

@@ -32,9 +32,8 @@ from meshmark.payload import key_schedule, to_hex, unscramble
 from meshmark.search import LocalSearch, find_pairs
 from meshmark.smoothing import analysis_surface
 from meshmark.statistics import (
-    correlation,
     familywise,
-    margin_tail,
+    margin_tails,
     null_tail_probability,
     threshold,
 )
@@ -216,28 +215,41 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
     and the tail of the margin test (:func:`margin_tail`), doubled (Bonferroni over the two tests).
     """
     bits = payload_bits(payload, params)
-    n_regions = max(len(extraction.regions), 1)
+    regions = extraction.regions
+    n_regions = max(len(regions), 1)
     out, best_p = [], 1.0
-    for r in extraction.regions:
-        keep = ~r.erased
-        n1 = int(bits[keep].sum())
-        n0 = int(keep.sum()) - n1
-        corr = correlation(bits[keep], r.bits[keep]) if keep.any() else 0.0
+    if regions:
+        # every reading at once: eq. 15 over the read bins from counts (for 0/1 vectors exactly
+        # the expression the null's table enumerates, so the tail lookup matches it)
+        read = ~np.stack([r.erased for r in regions])
+        got = np.stack([r.bits for r in regions]).astype(bool) & read
+        want = bits.astype(bool)
+        n = read.sum(axis=1)
+        n1 = (read & want).sum(axis=1)
+        m1 = got.sum(axis=1)
+        both = (got & want).sum(axis=1)
+        n0 = n - n1
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = (n * both - n1 * m1) / np.sqrt(n1.astype(np.float64) * n0 * m1 * (n - m1))
+        corr = np.where((n1 == 0) | (n0 == 0) | (m1 == 0) | (m1 == n), 0.0, np.clip(corr, -1, 1))
+        if extraction.keyed:
+            p_margins = margin_tails(bits, np.stack([r.margin for r in regions]), ~read)
+    for i, r in enumerate(regions):
+        c = float(corr[i])
         # Exact tail under either randomness: read bits fair coins (the payload given), or payload
         # bits fair coins (the read bits given). The second matters without a key: an unmarked
         # region can read very unbalanced bits (say 60 ones), against which a random payload
         # correlates far more often than fair reads would. The larger p-value is used.
-        m1 = int(r.bits[keep].sum())
-        p_corr = max(null_tail_probability(corr, n1, n0),
-                     null_tail_probability(corr, m1, int(keep.sum()) - m1)) if keep.any() else 1.0
+        p_corr = max(null_tail_probability(c, int(n1[i]), int(n0[i])),
+                     null_tail_probability(c, int(m1[i]), int(n[i] - m1[i]))) if n[i] else 1.0
         p, p_margin = p_corr, None
         if extraction.keyed:
-            p_margin = margin_tail(bits, r.margin, r.erased)
+            p_margin = float(p_margins[i])
             p = min(1.0, 2.0 * min(p_corr, p_margin))
         best_p = min(best_p, p)
         out.append(RegionDetection(
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
-            erasures=r.erasures, correlation=corr, p_value=p,
+            erasures=r.erasures, correlation=c, p_value=p,
             detected=familywise(p, n_regions) <= params.false_positive_rate, partition=r.partition,
             kind=r.kind, centre=r.centre, radius=r.radius, p_correlation=p_corr,
             p_margin=p_margin,
@@ -267,26 +279,32 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
 def local_extraction(found, key, params: Params) -> Extraction:
     """The extraction of a list of :class:`meshmark.detection.LocalReading` under ``key``: the
     search does not depend on the key, so many keys can be tried on one search."""
-    _, perm = key_schedule(key, params.n_bits)
+    schedule = key_schedule(key, params.n_bits)
     out = []
-    for f in found:
-        r = f.reading
-        erased = r.erased[perm]
-        bits = np.where(erased, 0, unscramble(r.bits, key)).astype(np.int8)
-        margin = unscramble(r.margin, key, signed=True)
-        out.append(RegionBits(id=len(out), seed_vertex=-1, n_vertices=f.n_vertices, bits=bits,
-                              erased=erased, margin=margin, kind="local",
-                              centre=tuple(map(float, f.spec.centre)), radius=float(f.spec.radius)))
+    if found:
+        # every reading undone at once: one key schedule, three permuted stacks
+        erased = np.stack([f.reading.erased for f in found])[:, schedule[1]]
+        bits = np.where(erased, 0, unscramble(np.stack([f.reading.bits for f in found]), key,
+                                              schedule=schedule)).astype(np.int8)
+        margin = unscramble(np.stack([f.reading.margin for f in found]), key, signed=True,
+                            schedule=schedule)
+        for i, f in enumerate(found):
+            out.append(RegionBits(
+                id=i, seed_vertex=-1, n_vertices=f.n_vertices, bits=bits[i], erased=erased[i],
+                margin=margin[i], kind="local", centre=tuple(map(float, f.spec.centre)),
+                radius=float(f.spec.radius)))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
                       keyed=key is not None, **_consensus(out, params.n_bits))
 
 
-def mark_energy(r: RegionBits) -> float:
-    """The share of read bins at ≥ 0.9 of the target margin. The embedding puts every bin there;
-    unmarked carriers, measured on a 10k-vertex bumpy sphere (32 bits, 850 carriers), reach at
-    most 0.86."""
-    read = ~r.erased
-    return float((np.abs(r.margin[read]) >= 0.9).mean()) if read.any() else 0.0
+def mark_energies(regions) -> np.ndarray:
+    """Per reading, the share of read bins at ≥ 0.9 of the target margin (0 with none read). The
+    embedding puts every bin there; unmarked carriers, measured on a 10k-vertex bumpy sphere (32
+    bits, 850 carriers), reach at most 0.86."""
+    read = ~np.stack([r.erased for r in regions])
+    high = (np.abs(np.stack([r.margin for r in regions])) >= 0.9) & read
+    n_read = read.sum(axis=1)
+    return np.where(n_read > 0, high.sum(axis=1) / np.maximum(n_read, 1), 0.0)
 
 
 def _consensus(regions, n_bits: int, always=()) -> dict:
@@ -296,7 +314,7 @@ def _consensus(regions, n_bits: int, always=()) -> dict:
     votes = np.zeros(n_bits)
     seen = np.zeros(n_bits, dtype=bool)
     if regions:
-        energy = np.array([mark_energy(r) for r in regions])
+        energy = mark_energies(regions)
         voters = set(np.flatnonzero(energy >= 0.95).tolist()) | set(always)
         for i in sorted(voters) if voters else [int(np.argmax(energy))]:
             votes += np.where(regions[i].erased, 0.0, np.clip(regions[i].margin, -1.0, 1.0))

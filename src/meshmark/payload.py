@@ -54,12 +54,12 @@ def parse_message(text: str, n_bits: int = 64) -> np.ndarray:
 
 def to_hex(bits) -> str:
     """Hex string of a bit array (length rounded up to whole digits, leading bits first)."""
-    bits = np.asarray(bits, dtype=np.int64).ravel()
-    pad = (-bits.size) % 4
-    bits = np.concatenate([np.zeros(pad, np.int64), bits])
-    return "".join(
-        f"{int(''.join(map(str, bits[i:i + 4])), 2):x}" for i in range(0, bits.size, 4)
-    )
+    bits = np.asarray(bits).ravel().astype(np.uint8)
+    digits = (bits.size + 3) // 4
+    # left-pad to whole bytes, pack, and keep the last `digits` hex digits (a padded byte's first
+    # digit is 0 when the length is not a multiple of 8)
+    packed = np.packbits(np.concatenate([np.zeros((-bits.size) % 8, np.uint8), bits]))
+    return packed.tobytes().hex()[len(packed) * 2 - digits:] if digits else ""
 
 
 def to_message(bits) -> str:
@@ -103,12 +103,15 @@ def scramble(bits, key: str | None) -> np.ndarray:
     return out
 
 
-def unscramble(bin_values, key: str | None, *, signed: bool = False) -> np.ndarray:
-    """Bin values → payload order. Bits are un-masked; with ``signed`` the values are soft margins
-    whose sign is flipped where the mask is 1."""
+def unscramble(bin_values, key: str | None, *, signed: bool = False,
+               schedule: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Bin values → payload order (the last axis: one reading, or a stack of them). Bits are
+    un-masked; with ``signed`` the values are soft margins whose sign is flipped where the mask is
+    1. ``schedule``: ``key_schedule(key, n_bits)`` if the caller has it (HMAC and a generator per
+    call cost more than the rest when many readings are undone under one key)."""
     bin_values = np.asarray(bin_values)
-    mask, perm = key_schedule(key, bin_values.size)
-    out = bin_values[perm]
+    mask, perm = key_schedule(key, bin_values.shape[-1]) if schedule is None else schedule
+    out = bin_values[..., perm]
     if signed:
         return np.where(mask == 1, -out, out)
     return (out ^ mask).astype(np.int8)

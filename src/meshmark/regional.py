@@ -285,7 +285,8 @@ def extract_regions(V, F, key, params: Params, progress: Progress = None) -> Ext
                                progress=progress)
     if progress:
         progress("reading bins")
-    _, perm = key_schedule(key, params.n_bits)
+    schedule = key_schedule(key, params.n_bits)
+    perm = schedule[1]
     out: list[RegionBits] = []
     kept: list[Region] = []
     votes = np.zeros(params.n_bits)
@@ -295,9 +296,9 @@ def extract_regions(V, F, key, params: Params, progress: Progress = None) -> Ext
         kept += regions
         readings, regions = _read_all(V, F, regions, params)
         for reg, r in zip(regions, readings, strict=True):
-            bits = unscramble(r.bits, key)
+            bits = unscramble(r.bits, key, schedule=schedule)
             erased = r.erased[perm]
-            margin = unscramble(r.margin, key, signed=True)
+            margin = unscramble(r.margin, key, signed=True, schedule=schedule)
             bits = np.where(erased, 0, bits).astype(np.int8)
             if part == 0:
                 votes += np.where(erased, 0.0, np.clip(margin, -1.0, 1.0))

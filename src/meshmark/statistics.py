@@ -49,7 +49,12 @@ def correlation(w, w_read) -> float:
     must not reward it (an extractor that always read all ones would otherwise "detect" an all-ones
     payload), and 0 is what a random guess scores. :func:`null_tail` uses the same rule.
     """
-    a, b = check_bit_vectors(w, w_read, "correlation")
+    return correlation_of(*check_bit_vectors(w, w_read, "correlation"))
+
+
+def correlation_of(a: np.ndarray, b: np.ndarray) -> float:
+    """:func:`correlation` of two float64 vectors already checked (equal, non-zero length, finite):
+    what the detector calls once per reading and payload."""
     da, db = a - a.mean(), b - b.mean()
     saa, sbb = float(da @ da), float(db @ db)
     # relative tolerance: the floating-point residue of a constant vector is not variance
@@ -176,8 +181,14 @@ def margin_tail(bits, margin, erased) -> float:
     region reading unbalanced bits would break it, so :func:`detect_from` uses it only for keyed
     extractions.
     """
+    return float(margin_tails(bits, np.atleast_2d(margin), np.atleast_2d(erased))[0])
+
+
+def margin_tails(bits, margins, erased) -> np.ndarray:
+    """:func:`margin_tail` of many readings of one payload: ``margins`` and ``erased`` (K, N)."""
     bits = np.asarray(bits, dtype=np.int64)
-    m = np.asarray(margin, dtype=np.float64)
+    m = np.asarray(margins, dtype=np.float64)
     w = margin_weights(m, erased)
     agree = np.where((m > 0) == (bits == 1), 1, -1)
-    return sign_flip_tail(w, int((agree * w).sum()))
+    t = (agree * w).sum(axis=1)
+    return np.array([sign_flip_tail(w[k], int(t[k])) for k in range(len(m))])
