@@ -34,9 +34,12 @@ slide moves the local carriers' mean-shift centres more than a move across does.
 joint's RMS surface distance halves at the same strength, but fewer local carriers converge on
 CAD-like meshes (fandisk 5 → 4, casting 3 → 1) and the crop benchmark lost 34 of 480 crops; with the
 global carrier sliding and the local carriers radial, RMS falls by a third to a half and crops
-stay as the radial move's. A slide is limited to a fraction of the vertex's smallest triangle
-height (:func:`clip_slides`, ``SLIDE_FRACTION``), so that no slide flips a triangle: before the
-limit, τ = 0.1 flipped 20 of bimba's 17k faces (the radial move: 4), with it 1. When sliding marks
+stay as the radial move's. The global carrier's slides are limited to a fraction of the
+vertex's smallest triangle height (:func:`clip_slides`, ``SLIDE_FRACTION``), so that no slide flips
+a triangle: before the limit, τ = 0.1 flipped 20 of bimba's 17k faces (the radial move: 4), with it
+1. The local carriers' radial steps are not held to that limit: clipping their along-surface part
+too (it adds to the global carrier's slides) kept 1 of dragon's 3 local carriers from converging in
+80 steps; unclipped, all 3 converge in 21, and bimba and casting flip no face. When sliding marks
 nothing (a coarse mesh, the moves clipped to the distortion bound),
 :func:`meshmark.joint.embed_carriers` embeds again radially.
 
@@ -308,9 +311,9 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     them (module doc). The loop stops when every local bin reads with margin 0.95 and every global
     one with ``GLOBAL_MARGIN`` (or the global margin has stalled, ``STALL_STEPS``). The global
     carrier is never dropped. ``tangent_cost``: how the global carrier's moves turn along the surface
-    (:func:`move_directions`, the normals of V0; 1: radial); the local carriers' joint steps are
-    radial (module doc), clipped like every step to the slide limits when the global carrier
-    slides. ``progress(stage)`` is told each step.
+    (:func:`move_directions`, the normals of V0, its steps clipped to the slide limits; 1: radial);
+    the local carriers' joint steps are radial and not slide-clipped (module doc).
+    ``progress(stage)`` is told each step.
     """
     V0 = np.asarray(V0, dtype=np.float64)
     # one symbolic factorisation of the smoothing step for every step of every round
@@ -323,9 +326,10 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     normals = vertex_areas_normals(V0, F)[1] if sliding else None
     slides = None if normals is None else slide_limits(V0, F)
 
-    def bounded(V):
-        """A step's positions within the distortion bound and, sliding, the slide limits."""
-        if slides is not None:
+    def bounded(V, sliding: bool = False):
+        """A step's positions within the distortion bound and, for the global carrier's sliding
+        steps, the slide limits."""
+        if sliding and slides is not None:
             V = clip_slides(V, V0, normals, slides)
         return clip_moves(V, V0, max_move)
     if geom0 is None:
@@ -396,7 +400,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 V = V0.copy()
                 V[gcar.vertices] += d[:, None] * move_directions(
                     u, None if normals is None else normals[gcar.vertices], tangent_cost)
-                V = bounded(V)
+                V = bounded(V, sliding=True)
                 total_steps += 1
                 continue
             # Cho's fixed point can cycle on a small mesh (2.6k vertices: the margin went −2.0,
