@@ -27,7 +27,7 @@ run() {
 SELECTED=("$@")
 run bench meshmark bench --quick --out docs
 run strength-0.1 meshmark bench --quick --strength 0.1 --out docs/strength-0.1
-run rd python benchmarks/bench_rd.py --strengths 0.03,0.1,0.2 --methods joint:tangent_cost=0.1,joint,global
+run rd python benchmarks/bench_rd.py --strengths 0.03,0.06,0.1,0.15,0.2 --methods joint,global
 run watermark python benchmarks/bench_watermark.py --no-igea
 run roundtrip python benchmarks/bench_roundtrip.py --payloads 10
 run false-positives python benchmarks/bench_false_positives.py --keys 1000
@@ -44,7 +44,7 @@ run scale python benchmarks/bench_scale.py --sizes bunny_12942v,dragon,igea
 run scale-1m python benchmarks/bench_scale.py --sizes igea4x --repeat 1 --timeout 600
 run tangent python benchmarks/bench_tangent.py --costs 1,0.1,0.05
 run crop python benchmarks/bench_crop.py --cuts 20 --method joint
-run crop-tangent-0.1 python benchmarks/bench_crop.py --cuts 20 --method joint --set tangent_cost=0.1
+run crop-radial python benchmarks/bench_crop.py --cuts 20 --method joint --set tangent_cost=1
 run crop-then-noise-0.1 python benchmarks/bench_crop.py --cuts 5 --method joint --then noise:0.1
 run crop-then-simplify-30 python benchmarks/bench_crop.py --cuts 5 --method joint --then simplify:30
 run crop-then-smooth-10 python benchmarks/bench_crop.py --cuts 5 --method joint --then smooth:10

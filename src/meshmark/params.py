@@ -121,8 +121,10 @@ class Params:
         the carrier's origin, τ this), see :func:`meshmark.embedding.move_directions`. 1 is Cho's
         radial move; below 1 the move turns along the surface, which the surface distance (Metro's
         RMS) and the face normals hardly see, while the vertex norms the detector reads change as
-        much. Only the embedding uses it (a detector needs no setting). Default
-        :data:`DEFAULT_TANGENT_COST`.
+        much. It turns the moves of Cho's global carrier (methods global and joint) and of the
+        salient method's regions; method joint's local carriers always move radially. Only the
+        embedding uses it (a detector needs no setting). None: the method's default,
+        :data:`DEFAULT_TANGENT_COST` (0.1 for joint, 1 for the others).
     """
 
     method: str = "joint"
