@@ -158,10 +158,10 @@ def _add_distortion_option(p) -> None:
                         "it cannot (default: no budget)")
     p.add_argument("--tangent-cost", type=_tangent_cost, default=None, metavar="T",
                    help="cost of moving a vertex along the surface relative to across it, in "
-                        "(0, 1]: 1 is Cho's radial move; lower slides vertices along the surface, "
-                        "which changes the shape less for the same mark: about half the RMS "
-                        "distortion at 0.1, with fewer local carriers marked on CAD-like meshes "
-                        "(default 1)")
+                        "(0, 1], for Cho's global carrier and the salient method's regions: 1 is "
+                        "Cho's radial move; lower slides vertices along the surface, which changes "
+                        "the shape less for the same mark (the local carriers always move "
+                        "radially; default 0.1 for --method joint, 1 for the others)")
 
 
 def _add_mark_options(p, *, payload: bool) -> None:
