@@ -114,19 +114,24 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
     return []
 
 
-def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progress):
+def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progress,
+                   chosen: list[CarrierSpec] | None = None):
     """Choose local carriers, embed them (with Cho's global carrier for method "joint") jointly,
     and verify with the blind extractor itself: a carrier is reported marked only when the
     extractor finds it on the marked mesh, reads no bin wrong, and detects the payload in it
-    alone (the correction over all readings included)."""
+    alone (the correction over all readings included). ``chosen``: the local carriers, when a
+    previous attempt on the same mesh chose them (the choice does not depend on how moves turn)."""
     joint = params.method == "joint"
     # one Smoother for the first analysis surface and every step of the embedding
     smoother = Smoother(F, len(V0), params.local_smoothing)
     geom = geometry(analysis_surface(V0, F, params.local_smoothing, smoother=smoother), F)
     search = search_for(params.local_band)
-    if progress:
-        progress("finding local carriers")
-    specs = _choose_local(geom, params, progress)
+    if chosen is None:
+        if progress:
+            progress("finding local carriers")
+        specs = _choose_local(geom, params, progress)
+    else:
+        specs = list(chosen)
     lo = params.local_band[0]
     diag = surface_diagonal(V0, F)
     limit = params.move_limit(diag)
@@ -210,7 +215,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         if progress:
             progress("moves along the surface could not carry the mark: moving radially")
         return embed_carriers(V0, F, bits, bin_bits, key, params.replace(tangent_cost=1.0),
-                              progress)
+                              progress, chosen=specs)
     if not reports:
         what = "any carrier" if with_global else "any local carrier"
         hint = "" if joint else "; try --method joint or global"
