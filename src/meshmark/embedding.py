@@ -326,10 +326,10 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     normals = vertex_areas_normals(V0, F)[1] if sliding else None
     slides = None if normals is None else slide_limits(V0, F)
 
-    def bounded(V, sliding: bool = False):
+    def bounded(V, global_step: bool = False):
         """A step's positions within the distortion bound and, for the global carrier's sliding
         steps, the slide limits."""
-        if sliding and slides is not None:
+        if global_step and sliding:
             V = clip_slides(V, V0, normals, slides)
         return clip_moves(V, V0, max_move)
     if geom0 is None:
@@ -400,7 +400,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 V = V0.copy()
                 V[gcar.vertices] += d[:, None] * move_directions(
                     u, None if normals is None else normals[gcar.vertices], tangent_cost)
-                V = bounded(V, sliding=True)
+                V = bounded(V, global_step=True)
                 total_steps += 1
                 continue
             # Cho's fixed point can cycle on a small mesh (2.6k vertices: the margin went −2.0,

@@ -49,12 +49,7 @@ def correlation(w, w_read) -> float:
     must not reward it (an extractor that always read all ones would otherwise "detect" an all-ones
     payload), and 0 is what a random guess scores. :func:`null_tail` uses the same rule.
     """
-    return correlation_of(*check_bit_vectors(w, w_read, "correlation"))
-
-
-def correlation_of(a: np.ndarray, b: np.ndarray) -> float:
-    """:func:`correlation` of two float64 vectors already checked (equal, non-zero length, finite):
-    what the detector calls once per reading and payload."""
+    a, b = check_bit_vectors(w, w_read, "correlation")
     da, db = a - a.mean(), b - b.mean()
     saa, sbb = float(da @ da), float(db @ db)
     # relative tolerance: the floating-point residue of a constant vector is not variance
