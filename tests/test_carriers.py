@@ -182,6 +182,35 @@ def test_pair_is_untouched_by_a_crop_that_leaves_both_balls_whole(bumpy_pair):
     assert np.allclose(a.rho_range, b.rho_range, rtol=1e-9)
 
 
+def test_core_anchored_carrier_keeps_its_geometry_when_a_crop_takes_part_of_its_reading_ball(
+        bumpy_pair):
+    # reach 2: the bins are read over B(c, 2R), the axis, origin and range come from B(c, R) alone
+    V, F, g, (c, p, R) = bumpy_pair
+    full = local_carrier(g, c, p, R, reach=2.0)
+    d = np.linalg.norm(V[full.vertices] - c, axis=1)
+    assert d.max() > 1.5 * R                      # it reads beyond its core
+    assert np.array_equal(full.movable, d <= 0.7 * 2 * R)
+    # a plane through the reading ball, outside the core and the partner's ball: drops real weight
+    n = np.cross(c - p, [0.3, 0.7, 0.1])
+    n /= np.linalg.norm(n)
+    keep = (V - c) @ n < 1.15 * R
+    faces = keep[F].all(axis=1)
+    used = np.unique(F[faces])
+    remap = np.full(len(V), -1)
+    remap[used] = np.arange(used.size)
+    g2 = geometry(V[used], remap[F[faces]])
+    cut = local_carrier(g2, c, p, R, reach=2.0)
+    lost = 1 - full.weights[np.isin(full.vertices, used)].sum() / full.weights.sum()
+    assert lost > 0.03
+    assert np.allclose(cut.origin, full.origin, atol=1e-12 * R)
+    assert np.allclose(cut.axis, full.axis, atol=1e-12)
+    assert np.allclose(cut.rho_range, full.rho_range, rtol=1e-12)
+    assert set(map(tuple, V[used][cut.vertices])) < set(map(tuple, V[full.vertices]))
+    # reach 1 (the ball is the core): the same cut moves its geometry — what reach is for
+    one, one_cut = local_carrier(g, c, p, 2 * R), local_carrier(g2, c, p, 2 * R)
+    assert not np.allclose(one.rho_range, one_cut.rho_range, rtol=1e-6)
+
+
 def test_local_carrier_weights_taper_and_origin_is_behind_the_surface():
     V, F = icosphere(5)
     g = geometry(V, F)

@@ -425,30 +425,76 @@ def global_carrier(geom: Geometry, range_quantiles=(0.02, 0.9)) -> Carrier:
 
 
 def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, depth: float = 1.0,
-                  range_quantiles=(0.02, 0.9)) -> Carrier:
-    """The carrier of the ball ``B(c, R)`` (see the module docstring); ``p`` is its partner centre."""
+                  range_quantiles=(0.02, 0.9), reach: float = 1.0) -> Carrier:
+    """The carrier of the pair fixed point ``(c, p, R)`` (see the module docstring); ``p`` is its
+    partner centre.
+
+    ``reach`` 1: the carrier is the ball ``B(c, R)``, its axis and norm range measured on all of it.
+    ``reach`` m > 1 (a *core-anchored* carrier): the bins are read over the larger ball
+    ``B(c, m·R)``, but everything the extractor must find again — the axis, the origin (at depth
+    ``m·R`` behind ``c``) and the range — comes from the core ``B(c, R)`` (the pair's own ball)
+    alone, so a crop that leaves the pair whole and takes part of the outer ball leaves the
+    geometry exact and only removes vertices from the bins. The range: :func:`_core_range`, the
+    core's norms extrapolated to the middle of the reading ball's taper band. Measured before building it (docs/crop-carriers.md, session 13): read with
+    the uncut origin and range, carriers a crop cut to 11–45 % of their weight still read 21/21 –
+    49/49 bins right.
+    """
     c = np.asarray(c, dtype=np.float64)
-    idx = ball(geom, c, R)
-    s = np.linalg.norm(geom.V[idx] - c, axis=1) / R
-    tap = np.where(s <= taper_start, 1.0, np.clip((1.0 - s) / (1.0 - taper_start), 0.0, 1.0))
-    keep = tap > 0
-    idx, s, tap = idx[keep], s[keep], tap[keep]
+    if reach == 1.0:
+        idx, tap = _tapered_ball(geom, c, R, taper_start)
+        core_idx, core_tap = idx, tap
+    else:
+        idx, tap = _tapered_ball(geom, c, reach * R, taper_start)
+        core_idx, core_tap = _tapered_ball(geom, c, R, taper_start)
     a = geom.area[idx]
     w = a * tap
     mean = w.mean() if w.size else 1.0
     # the taper-weighted sum of vector areas: over the untapered core it is a boundary integral
     # (½∮ x × dx), blind to the ripples an embedding adds inside; a sum of unit vertex normals
     # turned by up to 1e-2 rad under those ripples (measured on the bunny), moving o by R/100.
-    n_sum = (tap[:, None] * geom.vector_area[idx]).sum(0)
+    n_sum = (core_tap[:, None] * geom.vector_area[core_idx]).sum(0)
     length = float(np.linalg.norm(n_sum))
     axis = n_sum / length if length > 0 else np.zeros(3)
-    origin = c - depth * R * axis
+    origin = c - depth * reach * R * axis
+    lo, hi = range_quantiles
     if idx.size == 0:
         rr = (0.0, 0.0)
-    else:
+    elif reach == 1.0:
         rho = np.linalg.norm(geom.V[idx] - origin, axis=1)
-        lo, hi = range_quantiles
         rr = (tail_mean(rho, w, lo, False), tail_mean(rho, w, 1.0 - hi, True))
+    else:
+        rr = _core_range(geom, core_idx, core_tap, c, origin, lo, 0.5 * (1.0 + taper_start) * reach * R)
     return Carrier(kind="local", vertices=idx, weights=w / mean if w.size else w,
                    movable=tap >= 1.0, origin=origin, rho_range=rr, centre=c, radius=float(R),
                    partner=np.asarray(p, dtype=np.float64), axis=axis, taper=tap)
+
+
+def _core_range(geom: Geometry, idx, tap, c, origin, lo: float, h: float) -> tuple[float, float]:
+    """A core-anchored carrier's norm range, from its core alone: ``ρ_lo`` the core's lowest tail
+    mean, ``ρ_hi`` where the core's norms, fitted as ``ρ² = ρ_lo² + k·s²`` (s the distance from
+    the centre; k = 1 on a flat patch, below 1 where the surface bends towards the origin, above
+    where it bends away), reach at ``s = h``. Measured on the bunny's carriers (reach 2): the fit
+    leaves 2–35 of 64 bins too sparse to read where the reading ball's own tail means leave 1–28;
+    the flat rule (k = 1) 35–37 on three of four."""
+    P = geom.V[idx]
+    w = geom.area[idx] * tap
+    if idx.size == 0 or w.sum() <= 0:
+        return 0.0, 0.0
+    rho = np.linalg.norm(P - origin, axis=1)
+    r_lo = tail_mean(rho, w, lo, False)
+    s2 = ((P - c) ** 2).sum(1)
+    den = float((w * s2 * s2).sum())
+    k = float((w * (rho * rho - r_lo * r_lo) * s2).sum()) / den if den > 0 else 1.0
+    # a floor: a cap bending towards the origin would otherwise give an empty or inverted range
+    k = max(k, 0.05)
+    return float(r_lo), float(np.sqrt(r_lo * r_lo + k * h * h))
+
+
+def _tapered_ball(geom: Geometry, c, R: float, taper_start: float):
+    """The vertices of ``B(c, R)`` with a positive rim taper, and the taper (1 inside
+    ``taper_start·R``, falling linearly to 0 at R)."""
+    idx = ball(geom, c, R)
+    s = np.linalg.norm(geom.V[idx] - c, axis=1) / R
+    tap = np.where(s <= taper_start, 1.0, np.clip((1.0 - s) / (1.0 - taper_start), 0.0, 1.0))
+    keep = tap > 0
+    return idx[keep], tap[keep]

@@ -44,11 +44,14 @@ from meshmark.surface import Geometry, geometry
 MIN_DETECTABLE_BITS = 20
 
 
-def search_for(band: tuple[float, float]) -> LocalSearch:
-    """The search that finds carriers chosen with radii in ``band`` × diagonal: a crop shrinks the
-    diagonal (a 50 % cut by up to ~1.7×), so radii from 0.7× the band's bottom to 1.7× its top."""
+def search_for(band: tuple[float, float], reach: float = 1.0) -> LocalSearch:
+    """The search that finds carriers chosen with reading radii in ``band`` × diagonal, each read
+    over ``reach`` × its pair radius (:func:`meshmark.carriers.local_carrier`): pair radii from
+    0.7× the band's bottom to 1.7× its top, over ``reach`` — a crop shrinks the diagonal (a 50 %
+    cut by up to ~1.7×)."""
     lo, hi = band
-    return LocalSearch(radius_min=round(0.7 * lo, 9), radius_max=round(1.7 * hi, 9))
+    return LocalSearch(radius_min=round(0.7 * lo / reach, 9), radius_max=round(1.7 * hi / reach, 9),
+                       reach=float(reach))
 
 
 @dataclass(frozen=True)
@@ -92,6 +95,7 @@ def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02
     out = []
     for i in range(len(R)):
         car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
+                            reach=search.reach,
                             range_quantiles=range_quantiles)
         lo, hi = car.rho_range
         if car.vertices.size >= 2 and hi > lo and car.capacity >= min_capacity:

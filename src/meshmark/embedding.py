@@ -105,7 +105,7 @@ class CarrierSpec:
 
 
 def measure(geom: Geometry, spec: CarrierSpec, *, gamma: float, beta: float, taper_start: float,
-            range_quantiles) -> tuple[Carrier | None, CarrierSpec]:
+            range_quantiles, reach: float = 1.0) -> tuple[Carrier | None, CarrierSpec]:
     """The carrier ``spec`` describes, measured on ``geom`` (the pair fixed point re-solved from the
     spec's, as the extractor would find it). Returns ``(None, spec)`` when the pair is lost."""
     # Newton from the previous fixed point, nearby (as the extractor finishes a proxy pair, with
@@ -115,7 +115,7 @@ def measure(geom: Geometry, spec: CarrierSpec, *, gamma: float, beta: float, tap
     if not ok[0]:
         return None, spec
     car = local_carrier(geom, c[0], p[0], float(R[0]), taper_start=taper_start,
-                        range_quantiles=range_quantiles)
+                        range_quantiles=range_quantiles, reach=reach)
     return car, CarrierSpec(c[0], p[0], float(R[0]))
 
 
@@ -279,7 +279,7 @@ def _stalled(history) -> bool:
 
 
 def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, variant: str = "mean",
-                gamma: float = 1.0, beta: float = 1.0, taper_start: float = 0.7,
+                gamma: float = 1.0, beta: float = 1.0, taper_start: float = 0.7, reach: float = 1.0,
                 range_quantiles=(0.02, 0.9), smoothing: float = 1.0, max_steps: int = 14,
                 accept: float = 0.5, rounds: int = 3, eps: float = 0.02,
                 damping: float = 0.7, geom0: Geometry | None = None, max_move: float | None = None,
@@ -336,7 +336,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
         geom0 = geometry(analysis_surface(V0, F, smoothing, smoother=smoother), F, labels=labels)
     bin_bits = np.asarray(bin_bits)
     n_bits = bin_bits.size
-    kw = dict(gamma=gamma, beta=beta, taper_start=taper_start, range_quantiles=range_quantiles)
+    kw = dict(gamma=gamma, beta=beta, taper_start=taper_start, range_quantiles=range_quantiles,
+              reach=reach)
     active = list(specs)
     dropped = 0
     total_steps = 0

@@ -98,14 +98,15 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
     the payload with a margin. Small meshes get fewer, larger carriers before they fail: when no
     carrier of the band holds the payload, the larger radii the extractor searches anyway (up to
     1.7 × the band's top) are tried — an uncut suspect still has them; a cut one, less often."""
-    search = search_for(params.local_band)
+    search = search_for(params.local_band, params.local_reach)
     say = _prefixed(progress, "finding local carriers")
     c, p, R = find_pairs(geom, search, progress=say)
-    lo, hi = params.local_band
+    lo, hi = (x / params.local_reach for x in params.local_band)   # pair radii
     for band in ((lo, hi), (hi, search.radius_max / 1.05)):
         # a margin over what the extractor requires: the capacity moves with the mark
         sel = choose_carriers(geom, c, p, R, search, radius_band=band,
-                              separation=params.local_separation, order=params.local_order,
+                              separation=params.local_separation * params.local_reach,
+                              order=params.local_order,
                               min_capacity=1.1 * params.min_capacity, min_search_stability=1.0,
                               progress=say)
         specs = [CarrierSpec(c[i], p[i], float(R[i])) for i in sel]
@@ -125,7 +126,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     # one Smoother for the first analysis surface and every step of the embedding
     smoother = Smoother(F, len(V0), params.local_smoothing)
     geom = geometry(analysis_surface(V0, F, params.local_smoothing, smoother=smoother), F)
-    search = search_for(params.local_band)
+    search = search_for(params.local_band, params.local_reach)
     if chosen is None:
         if progress:
             progress("finding local carriers")
@@ -145,7 +146,8 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     if not specs and not with_global:
         raise MeshmarkError(
             f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
-            f"stable carrier of radius {lo:g}-{search.radius_max / 1.05:.3g} x the diagonal holds "
+            f"stable carrier of radius {lo:g}-{search.radius_max * search.reach / 1.05:.3g} x the "
+            f"diagonal holds "
             f"{params.min_capacity} vertices ({params.min_bin_count} per bin); try --method global")
     if progress:
         progress(f"embedding {len(specs)} local carriers"
@@ -155,6 +157,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         res = embed_local(V0, F, bin_bits, chosen, strength=params.carrier_strength,
                           min_count=params.min_bin_count, variant=params.variant,
                           gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
+                          reach=search.reach,
                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                           geom0=geom, smoother=smoother, global_carrier=measure_global,
                           global_strength=params.strength, progress=progress, max_move=limit,
@@ -236,7 +239,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
 def _read_local(V, F, params: Params, geom=None, progress: Progress = None) -> list[LocalReading]:
     """Every local carrier the blind search finds and its bins (key not applied), as the
     extractor reads them: :func:`meshmark.detection.read_local` with ``params``."""
-    return read_local(V, F, params.n_bits, search_for(params.local_band),
+    return read_local(V, F, params.n_bits, search_for(params.local_band, params.local_reach),
                       min_count=params.min_bin_count, variant=params.variant,
                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
                       smoothing=params.local_smoothing, min_capacity=params.min_capacity,

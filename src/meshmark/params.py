@@ -86,8 +86,16 @@ class Params:
     max_boost : bins that read back wrong (or weakly) are pushed harder in the next pass, up to this
         multiple of ``strength`` (and always below the variant's limit).
     false_positive_rate : detection threshold: chance that an unmarked mesh is detected.
-    local_band : (lo, hi) radii, × the diagonal, of the local carriers the embedder chooses; the
-        extractor searches 0.7·lo … 1.7·hi of the suspect's own diagonal (a crop shrinks it).
+    local_band : (lo, hi) radii, × the diagonal, of the local carriers' reading balls the
+        embedder chooses; the extractor searches 0.7·lo … 1.7·hi of the suspect's own diagonal (a
+        crop shrinks it), over ``local_reach`` for the pairs.
+    local_reach : a local carrier's bins are read over this × the radius of its pair fixed point,
+        and its axis, origin and range come from the pair's own ball (the core) alone
+        (:func:`meshmark.carriers.local_carrier`): a crop that leaves the pair whole and takes part
+        of the reading ball leaves the carrier's geometry exact and only removes vertices from its
+        bins. 1 is the earlier carrier (read over its pair ball, geometry from all of it). 2, the
+        default, measured with ``python benchmarks/bench_crop.py --cuts 10`` against 1 on the same
+        crops (docs/crop-carriers.md "Core-anchored carriers").
     local_separation : chosen local carriers' centres are at least this × the smaller radius apart.
         ``python benchmarks/bench_crop.py --cuts 5 --set local_separation=0.8`` against the default
         1.2 (both measured before the joint steps were damped): about the same crop survival,
@@ -152,6 +160,7 @@ class Params:
     local_separation: float = 1.2
     local_smoothing: float = 1.0
     local_order: str = "smallest"
+    local_reach: float = 2.0
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
     max_rms: float | None = None
     tangent_cost: float | None = None
@@ -187,6 +196,8 @@ class Params:
             raise MeshmarkError(f"local carrier band must satisfy 0 < lo < hi <= 1, got {lo}, {hi}")
         if not self.local_smoothing >= 0:
             raise MeshmarkError(f"local smoothing must be >= 0, not {self.local_smoothing}")
+        if not (1.0 <= self.local_reach <= 4.0):
+            raise MeshmarkError(f"local reach must lie in [1, 4], not {self.local_reach}")
         if not self.local_separation >= 0:
             raise MeshmarkError(f"local separation must be >= 0, not {self.local_separation}")
         if self.max_distortion is not None and not (0.0 < float(self.max_distortion) < 1.0):

@@ -28,6 +28,8 @@ class LocalSearch:
     gamma: float = 1.0
     beta: float = 1.0
     taper_start: float = 0.7
+    # the carriers' reading ball, × the pair radius (meshmark.carriers.local_carrier)
+    reach: float = 1.0
     radius_min: float = 0.07
     radius_max: float = 0.36
     radius_step: float = 1.25
@@ -256,7 +258,8 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
     ok = np.flatnonzero((R > radius_band[0] * D) & (R < radius_band[1] * D))
     if min_capacity > 0:
         ok = np.asarray([i for i in ok if local_carrier(
-            geom, c[i], p[i], float(R[i]), taper_start=search.taper_start).capacity
+            geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
+            reach=search.reach).capacity
             >= min_capacity], dtype=np.int64)
     if ok.size == 0:
         return ok
