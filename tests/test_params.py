@@ -41,7 +41,8 @@ def test_a_tangent_cost_outside_0_1_is_refused(bad):
 
 
 @pytest.mark.parametrize("bad", [dict(strength=0.6), dict(n_bits=0), dict(method="cho"),
-                                 dict(max_rms=2.0), dict(local_band=(0.3, 0.2))])
+                                 dict(max_rms=2.0), dict(local_band=(0.3, 0.2)),
+                                 dict(local_reach=0.5)])
 def test_bad_fields_are_one_line_errors(bad):
     with pytest.raises(MeshmarkError) as info:
         Params(**bad)

@@ -35,6 +35,11 @@ origin and range on a suspect mesh, blind, to a small fraction of a bin width. T
       statistic, and wiped out by any re-meshing. From ``o`` the norms grow across the patch and a
       displacement along the surface normal changes them at a rate ``u·n ≥ cos 45°`` (h = 1).
     * **range**: weighted tail means of the norms (continuous in the weights, unlike min/max).
+    * **reach** (``Params.local_reach``, default 1): with reach > 1 the bins are read over
+      ``B(c, reach·R)`` while the axis, origin and range still come from the pair's own ball
+      ``B(c, R)`` — the core — alone: a crop must leave the two pair balls whole for the carrier to
+      be found exactly, and may then take part of the reading ball, which only removes vertices
+      from the bins.
 
 Weights are lumped vertex areas (eq. 2), so that a bin statistic describes the surface rather than
 its sampling (what survives simplification). An embedding that writes the payload into these
@@ -435,9 +440,9 @@ def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, d
     ``m·R`` behind ``c``) and the range — comes from the core ``B(c, R)`` (the pair's own ball)
     alone, so a crop that leaves the pair whole and takes part of the outer ball leaves the
     geometry exact and only removes vertices from the bins. The range: :func:`_core_range`, the
-    core's norms extrapolated to the middle of the reading ball's taper band. Measured before building it (docs/crop-carriers.md, session 13): read with
-    the uncut origin and range, carriers a crop cut to 11–45 % of their weight still read 21/21 –
-    49/49 bins right.
+    core's norms extrapolated to the middle of the reading ball's taper band. Measured before
+    building it (docs/crop-carriers.md "Core-anchored carriers"): read with the uncut origin and
+    range, carriers a crop cut to 11–45 % of their weight still read 21/21 – 49/49 bins right.
     """
     c = np.asarray(c, dtype=np.float64)
     if reach == 1.0:

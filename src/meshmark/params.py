@@ -93,9 +93,10 @@ class Params:
         and its axis, origin and range come from the pair's own ball (the core) alone
         (:func:`meshmark.carriers.local_carrier`): a crop that leaves the pair whole and takes part
         of the reading ball leaves the carrier's geometry exact and only removes vertices from its
-        bins. 1 is the earlier carrier (read over its pair ball, geometry from all of it). 2, the
-        default, measured with ``python benchmarks/bench_crop.py --cuts 10`` against 1 on the same
-        crops (docs/crop-carriers.md "Core-anchored carriers").
+        bins. 1, the default: the carrier is its pair ball, geometry from all of it. 2 was measured
+        with ``python benchmarks/bench_crop.py --cuts 10 --set local_reach=2`` (docs/crop-carriers.md
+        "Core-anchored carriers"): far more 50 % crops detected on bunny, spot and elephant, fewer
+        carriers and crops on bimba, detection 2–3× slower; not yet the default.
     local_separation : chosen local carriers' centres are at least this × the smaller radius apart.
         ``python benchmarks/bench_crop.py --cuts 5 --set local_separation=0.8`` against the default
         1.2 (both measured before the joint steps were damped): about the same crop survival,
@@ -160,7 +161,7 @@ class Params:
     local_separation: float = 1.2
     local_smoothing: float = 1.0
     local_order: str = "smallest"
-    local_reach: float = 2.0
+    local_reach: float = 1.0
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
     max_rms: float | None = None
     tangent_cost: float | None = None
