@@ -445,12 +445,9 @@ def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, d
     range, carriers a crop cut to 11–45 % of their weight still read 21/21 – 49/49 bins right.
     """
     c = np.asarray(c, dtype=np.float64)
-    if reach == 1.0:
-        idx, tap = _tapered_ball(geom, c, R, taper_start)
-        core_idx, core_tap = idx, tap
-    else:
-        idx, tap = _tapered_ball(geom, c, reach * R, taper_start)
-        core_idx, core_tap = _tapered_ball(geom, c, R, taper_start)
+    core_idx, core_tap = _tapered_ball(geom, c, R, taper_start)
+    idx, tap = ((core_idx, core_tap) if reach == 1.0
+                else _tapered_ball(geom, c, reach * R, taper_start))
     a = geom.area[idx]
     w = a * tap
     mean = w.mean() if w.size else 1.0

@@ -147,8 +147,8 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         raise MeshmarkError(
             f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
             f"stable carrier of radius {lo:g}-{search.radius_max * search.reach / 1.05:.3g} x the "
-            f"diagonal holds "
-            f"{params.min_capacity} vertices ({params.min_bin_count} per bin); try --method global")
+            f"diagonal holds {params.min_capacity} vertices ({params.min_bin_count} per bin); "
+            f"try --method global")
     if progress:
         progress(f"embedding {len(specs)} local carriers"
                  + (" and the global one" if with_global else ""))

@@ -95,9 +95,11 @@ class Params:
         of the reading ball leaves the carrier's geometry exact and only removes vertices from its
         bins. 1, the default: the carrier is its pair ball, geometry from all of it. 2 was measured
         with ``python benchmarks/bench_crop.py --cuts 10 --set local_reach=2`` (docs/crop-carriers.md
-        "Core-anchored carriers"): far more 50 % crops detected on bunny, spot and elephant, fewer
-        carriers and crops on bimba, detection 2–3× slower; not yet the default.
-    local_separation : chosen local carriers' centres are at least this × the smaller radius apart.
+        "Core-anchored carriers"): far more 50 % and ball crops detected on bunny, spot, elephant
+        and dragon, fewer carriers and fewer 10 % / 30 % cuts on bimba, casting and fandisk,
+        detection 2–6× slower; not yet the default.
+    local_separation : chosen local carriers' centres are at least this × the smaller reading
+        radius apart.
         ``python benchmarks/bench_crop.py --cuts 5 --set local_separation=0.8`` against the default
         1.2 (both measured before the joint steps were damped): about the same crop survival,
         Hausdorff distance up to 0.50 % of the diagonal (fandisk) against ≤ 0.21 %; at 0.5
