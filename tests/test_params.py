@@ -42,8 +42,17 @@ def test_a_tangent_cost_outside_0_1_is_refused(bad):
 
 @pytest.mark.parametrize("bad", [dict(strength=0.6), dict(n_bits=0), dict(method="cho"),
                                  dict(max_rms=2.0), dict(local_band=(0.3, 0.2)),
-                                 dict(local_reach=0.5)])
+                                 dict(local_reach=0.5), dict(local_reach=(2.0, 2.0)),
+                                 dict(local_reach=(2.0, 5.0)), dict(local_reach=())])
 def test_bad_fields_are_one_line_errors(bad):
     with pytest.raises(MeshmarkError) as info:
         Params(**bad)
     assert "\n" not in str(info.value)
+
+
+def test_local_reach_takes_one_value_or_several_in_the_embedders_order():
+    assert Params().reaches == (1.0,)
+    assert Params(local_reach=2).reaches == (2.0,)
+    p = Params(local_reach=[2, 1])
+    assert p.local_reach == (2, 1) and p.reaches == (2.0, 1.0)   # a list is kept as a tuple
+    assert p.to_dict()["local_reach"] == [2, 1]

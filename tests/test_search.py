@@ -85,6 +85,23 @@ def test_choose_carriers_orders_filters_and_separates(bumpy_search):
                         > 1.2 * min(R[sel[a]], R[sel[b]]))
 
 
+def test_choose_carriers_keeps_away_from_carriers_chosen_before(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    kw = dict(radius_band=(0.1, 0.3), separation=1.2, min_capacity=200)
+    first = choose_carriers(g, c, p, R, s, **kw)
+    assert first.size >= 2
+    taken = first[:1]
+    # the avoided carrier's radius as given (here its own): candidates within 1.2 × the smaller
+    # of the two radii of its centre are out, itself included
+    sel = choose_carriers(g, c, p, R, s, avoid=(c[taken], R[taken]), **kw)
+    assert taken[0] not in sel and sel.size >= 1
+    for i in sel:
+        assert np.linalg.norm(c[i] - c[taken[0]]) > 1.2 * min(R[i], R[taken[0]])
+    # an avoided carrier far away changes nothing
+    far = (c[taken] + 10 * g.diagonal, R[taken])
+    assert np.array_equal(choose_carriers(g, c, p, R, s, avoid=far, **kw), first)
+
+
 def test_the_search_reports_its_progress_counted(bumpy_search):
     g, s, c, p, R = bumpy_search
     stages = []

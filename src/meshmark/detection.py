@@ -44,14 +44,16 @@ from meshmark.surface import Geometry, geometry
 MIN_DETECTABLE_BITS = 20
 
 
-def search_for(band: tuple[float, float], reach: float = 1.0) -> LocalSearch:
+def search_for(band: tuple[float, float], reaches=(1.0,)) -> LocalSearch:
     """The search that finds carriers chosen with reading radii in ``band`` × diagonal, each read
-    over ``reach`` × its pair radius (:func:`meshmark.carriers.local_carrier`): pair radii from
-    0.7× the band's bottom to 1.7× its top, over ``reach`` — a crop shrinks the diagonal (a 50 %
-    cut by up to ~1.7×)."""
+    over a reach (one value or several) × its pair radius (:func:`meshmark.carriers.local_carrier`):
+    reading radii from 0.7× the band's bottom to 1.7× its top — a crop shrinks the diagonal (a 50 %
+    cut by up to ~1.7×) — so pair radii from that bottom over the largest reach to that top over
+    the smallest (:meth:`meshmark.search.LocalSearch.pair_radii` splits them by reach)."""
+    reaches = tuple(float(r) for r in np.atleast_1d(reaches))
     lo, hi = band
-    return LocalSearch(radius_min=round(0.7 * lo / reach, 9), radius_max=round(1.7 * hi / reach, 9),
-                       reach=float(reach))
+    return LocalSearch(radius_min=round(0.7 * lo / max(reaches), 9),
+                       radius_max=round(1.7 * hi / min(reaches), 9), reaches=reaches)
 
 
 @dataclass(frozen=True)
@@ -92,21 +94,28 @@ def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02
     """Every local carrier the blind search finds on ``geom`` that can be read: a norm range of
     positive width and at least ``min_capacity`` effective vertices (see :func:`read_local`)."""
     c, p, R = find_pairs(geom, search, progress=progress)
+    D = geom.diagonal
     out = []
-    for i in range(len(R)):
-        car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
-                            reach=search.reach,
-                            range_quantiles=range_quantiles)
-        lo, hi = car.rho_range
-        if car.vertices.size >= 2 and hi > lo and car.capacity >= min_capacity:
-            out.append((CarrierSpec(c[i], p[i], float(R[i])), car))
+    for reach in search.reaches:
+        # each reach reads the pairs of its own radii (a fixed point may converge a little outside
+        # the searched grid: the smallest reach takes all above, the largest all below)
+        r_lo, r_hi = search.pair_radii(reach)
+        r_lo = 0.0 if reach == max(search.reaches) else r_lo
+        r_hi = np.inf if reach == min(search.reaches) else r_hi
+        for i in np.flatnonzero((R >= r_lo * D) & (R <= r_hi * D)):
+            car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
+                                reach=reach, range_quantiles=range_quantiles)
+            lo, hi = car.rho_range
+            if car.vertices.size >= 2 and hi > lo and car.capacity >= min_capacity:
+                out.append((CarrierSpec(c[i], p[i], float(R[i]), reach), car))
     return out
 
 
 def same_carrier(a: CarrierSpec, b: CarrierSpec, tol: float) -> bool:
-    """Two local carriers at the same place and scale (centre, partner and radius within tol)."""
+    """Two local carriers at the same place and scale (centre, partner and radius within tol) and
+    read at the same reach."""
     return bool(np.linalg.norm(a.centre - b.centre) < tol and np.linalg.norm(a.partner - b.partner)
-                < tol and abs(a.radius - b.radius) < tol)
+                < tol and abs(a.radius - b.radius) < tol and a.reach == b.reach)
 
 
 # --- the decision, for every method ---------------------------------------------------------------

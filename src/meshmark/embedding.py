@@ -97,15 +97,17 @@ GLOBAL_STEPS = 8
 @dataclass(frozen=True)
 class CarrierSpec:
     """Where a local carrier is, in a form that can be found again after the mesh moves: its pair
-    fixed point ``(c, c', R)``."""
+    fixed point ``(c, c', R)``, and the reach its bins are read over (× R,
+    :func:`meshmark.carriers.local_carrier`)."""
 
     centre: np.ndarray
     partner: np.ndarray
     radius: float
+    reach: float = 1.0
 
 
 def measure(geom: Geometry, spec: CarrierSpec, *, gamma: float, beta: float, taper_start: float,
-            range_quantiles, reach: float = 1.0) -> tuple[Carrier | None, CarrierSpec]:
+            range_quantiles) -> tuple[Carrier | None, CarrierSpec]:
     """The carrier ``spec`` describes, measured on ``geom`` (the pair fixed point re-solved from the
     spec's, as the extractor would find it). Returns ``(None, spec)`` when the pair is lost."""
     # Newton from the previous fixed point, nearby (as the extractor finishes a proxy pair, with
@@ -115,8 +117,8 @@ def measure(geom: Geometry, spec: CarrierSpec, *, gamma: float, beta: float, tap
     if not ok[0]:
         return None, spec
     car = local_carrier(geom, c[0], p[0], float(R[0]), taper_start=taper_start,
-                        range_quantiles=range_quantiles, reach=reach)
-    return car, CarrierSpec(c[0], p[0], float(R[0]))
+                        range_quantiles=range_quantiles, reach=spec.reach)
+    return car, CarrierSpec(c[0], p[0], float(R[0]), spec.reach)
 
 
 def read_carrier(V, car: Carrier, n_bits: int, *, min_count: float, variant: str,
@@ -279,7 +281,7 @@ def _stalled(history) -> bool:
 
 
 def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, variant: str = "mean",
-                gamma: float = 1.0, beta: float = 1.0, taper_start: float = 0.7, reach: float = 1.0,
+                gamma: float = 1.0, beta: float = 1.0, taper_start: float = 0.7,
                 range_quantiles=(0.02, 0.9), smoothing: float = 1.0, max_steps: int = 14,
                 accept: float = 0.5, rounds: int = 3, eps: float = 0.02,
                 damping: float = 0.7, geom0: Geometry | None = None, max_move: float | None = None,
@@ -336,8 +338,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
         geom0 = geometry(analysis_surface(V0, F, smoothing, smoother=smoother), F, labels=labels)
     bin_bits = np.asarray(bin_bits)
     n_bits = bin_bits.size
-    kw = dict(gamma=gamma, beta=beta, taper_start=taper_start, range_quantiles=range_quantiles,
-              reach=reach)
+    kw = dict(gamma=gamma, beta=beta, taper_start=taper_start, range_quantiles=range_quantiles)
     active = list(specs)
     dropped = 0
     total_steps = 0

@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier
+from meshmark.carriers import Carrier, ball
 from meshmark.detection import (
     MIN_DETECTABLE_BITS,
     Detection,
@@ -38,7 +38,7 @@ from meshmark.params import Params
 from meshmark.payload import to_hex
 from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
 from meshmark.regions import Progress, global_region
-from meshmark.search import choose_carriers, find_pairs
+from meshmark.search import choose_carriers, find_pairs, readable_floor
 from meshmark.smoothing import Smoother, analysis_surface
 from meshmark.surface import geometry
 
@@ -97,22 +97,45 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
     """The local carriers to mark: stable pair fixed points of the band, separated, each holding
     the payload with a margin. Small meshes get fewer, larger carriers before they fail: when no
     carrier of the band holds the payload, the larger radii the extractor searches anyway (up to
-    1.7 × the band's top) are tried — an uncut suspect still has them; a cut one, less often."""
-    search = search_for(params.local_band, params.local_reach)
+    1.7 × the band's top) are tried — an uncut suspect still has them; a cut one, less often.
+    With several reaches (``Params.local_reach``) the carriers of each are chosen in turn, in the
+    order given, each kept as far from those chosen before (reading radii) as from its own; the
+    larger radii only when none was found. Every carrier must hold enough readable bins to be
+    detected alone among the readings the extractor will make (:func:`readable_floor`)."""
+    search = search_for(params.local_band, params.reaches)
     say = _prefixed(progress, "finding local carriers")
     c, p, R = find_pairs(geom, search, progress=say)
-    lo, hi = (x / params.local_reach for x in params.local_band)   # pair radii
-    for band in ((lo, hi), (hi, search.radius_max / 1.05)):
-        # a margin over what the extractor requires: the capacity moves with the mark
-        sel = choose_carriers(geom, c, p, R, search, radius_band=band,
-                              separation=params.local_separation * params.local_reach,
-                              order=params.local_order,
-                              min_capacity=1.1 * params.min_capacity, min_search_stability=1.0,
-                              progress=say)
-        specs = [CarrierSpec(c[i], p[i], float(R[i])) for i in sel]
-        if specs:
-            return specs
-    return []
+    # what a carrier must be detected among: the extractor reads every pair at every reach whose
+    # radii hold it and whose reading ball can hold the payload (counted here by vertices, not
+    # effective ones: about twice the readings, measured on casting and bunny), and the global one
+    D = geom.diagonal
+    n_read = 1 + sum(
+        sum(ball(geom, c[i], reach * R[i]).size >= params.min_capacity
+            for i in np.flatnonzero((R >= lo * D) & (R <= hi * D)))
+        for reach, (lo, hi) in ((r, search.pair_radii(r)) for r in params.reaches))
+    floor = readable_floor(n_read, params.n_bits, params.false_positive_rate)
+    specs: list[CarrierSpec] = []
+    for reach in params.reaches:
+        lo, hi = (x / reach for x in params.local_band)   # pair radii
+        # chosen carriers' reading radii in this reach's pair units
+        avoid = (np.array([s.centre for s in specs]).reshape(-1, 3),
+                 np.array([s.radius * s.reach / reach for s in specs]))
+        bands = [(lo, hi)]
+        if not specs and reach == params.reaches[-1]:
+            # larger carriers only when no reach found any of the band (a small mesh)
+            bands.append((hi, search.pair_radii(reach)[1] / 1.05))
+        for band in bands:
+            # a margin over what the extractor requires: the capacity moves with the mark
+            sel = choose_carriers(geom, c, p, R, search, radius_band=band,
+                                  separation=params.local_separation * reach,
+                                  order=params.local_order, reach=reach, avoid=avoid,
+                                  min_capacity=1.1 * params.min_capacity, min_search_stability=1.0,
+                                  min_bins=floor, n_bins=params.n_bits,
+                                  min_bin_count=1.1 * params.min_bin_count, progress=say)
+            if len(sel):
+                specs += [CarrierSpec(c[i], p[i], float(R[i]), reach) for i in sel]
+                break
+    return specs
 
 
 def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progress,
@@ -126,7 +149,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     # one Smoother for the first analysis surface and every step of the embedding
     smoother = Smoother(F, len(V0), params.local_smoothing)
     geom = geometry(analysis_surface(V0, F, params.local_smoothing, smoother=smoother), F)
-    search = search_for(params.local_band, params.local_reach)
+    search = search_for(params.local_band, params.reaches)
     if chosen is None:
         if progress:
             progress("finding local carriers")
@@ -146,7 +169,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     if not specs and not with_global:
         raise MeshmarkError(
             f"mesh too small or too irregular to hold {params.n_bits} bits in local carriers: no "
-            f"stable carrier of radius {lo:g}-{search.radius_max * search.reach / 1.05:.3g} x the "
+            f"stable carrier of radius {lo:g}-{1.7 * params.local_band[1] / 1.05:.3g} x the "
             f"diagonal holds {params.min_capacity} vertices ({params.min_bin_count} per bin); "
             f"try --method global")
     if progress:
@@ -157,7 +180,6 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         res = embed_local(V0, F, bin_bits, chosen, strength=params.carrier_strength,
                           min_count=params.min_bin_count, variant=params.variant,
                           gamma=search.gamma, beta=search.beta, taper_start=search.taper_start,
-                          reach=search.reach,
                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                           geom0=geom, smoother=smoother, global_carrier=measure_global,
                           global_strength=params.strength, progress=progress, max_move=limit,
@@ -239,7 +261,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
 def _read_local(V, F, params: Params, geom=None, progress: Progress = None) -> list[LocalReading]:
     """Every local carrier the blind search finds and its bins (key not applied), as the
     extractor reads them: :func:`meshmark.detection.read_local` with ``params``."""
-    return read_local(V, F, params.n_bits, search_for(params.local_band, params.local_reach),
+    return read_local(V, F, params.n_bits, search_for(params.local_band, params.reaches),
                       min_count=params.min_bin_count, variant=params.variant,
                       strength=params.carrier_strength, range_quantiles=params.range_quantiles,
                       smoothing=params.local_smoothing, min_capacity=params.min_capacity,

@@ -163,7 +163,7 @@ class Params:
     local_separation: float = 1.2
     local_smoothing: float = 1.0
     local_order: str = "smallest"
-    local_reach: float = 1.0
+    local_reach: float | tuple[float, ...] = 1.0
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
     max_rms: float | None = None
     tangent_cost: float | None = None
@@ -199,8 +199,13 @@ class Params:
             raise MeshmarkError(f"local carrier band must satisfy 0 < lo < hi <= 1, got {lo}, {hi}")
         if not self.local_smoothing >= 0:
             raise MeshmarkError(f"local smoothing must be >= 0, not {self.local_smoothing}")
-        if not (1.0 <= self.local_reach <= 4.0):
-            raise MeshmarkError(f"local reach must lie in [1, 4], not {self.local_reach}")
+        if isinstance(self.local_reach, list):
+            object.__setattr__(self, "local_reach", tuple(self.local_reach))
+        reaches = self.reaches
+        if not reaches or len(set(reaches)) != len(reaches) or not all(
+                1.0 <= r <= 4.0 for r in reaches):
+            raise MeshmarkError(f"local reach must be one or more distinct values in [1, 4], not "
+                                f"{self.local_reach}")
         if not self.local_separation >= 0:
             raise MeshmarkError(f"local separation must be >= 0, not {self.local_separation}")
         if self.max_distortion is not None and not (0.0 < float(self.max_distortion) < 1.0):
@@ -210,6 +215,12 @@ class Params:
             raise MeshmarkError(f"RMS budget must lie in (0, 1) of the diagonal, not {self.max_rms}")
         if self.n_regions is not None and self.n_regions < 1:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
+
+    @property
+    def reaches(self) -> tuple[float, ...]:
+        """``local_reach`` as a tuple, in the embedder's order of preference."""
+        r = self.local_reach
+        return tuple(float(x) for x in r) if isinstance(r, (tuple, list)) else (float(r),)
 
     @property
     def carrier_strength(self) -> float:
@@ -246,4 +257,6 @@ class Params:
         out["range_quantiles"] = list(self.range_quantiles)
         out["alternative_counts"] = list(self.alternative_counts)
         out["local_band"] = list(self.local_band)
+        if isinstance(self.local_reach, (tuple, list)):
+            out["local_reach"] = list(self.local_reach)
         return out

@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from meshmark.carriers import local_carrier, mean_shift, pair_fixed_point
+from meshmark.histogram import bin_of, effective_counts
 from meshmark.surface import Geometry, build_grid
 
 
@@ -28,8 +29,9 @@ class LocalSearch:
     gamma: float = 1.0
     beta: float = 1.0
     taper_start: float = 0.7
-    # the carriers' reading ball, × the pair radius (meshmark.carriers.local_carrier)
-    reach: float = 1.0
+    # the carriers' reading balls, × the pair radius (meshmark.carriers.local_carrier): every pair
+    # is read at each reach whose pair radii (pair_radii) hold its radius
+    reaches: tuple[float, ...] = (1.0,)
     radius_min: float = 0.07
     radius_max: float = 0.36
     radius_step: float = 1.25
@@ -47,6 +49,12 @@ class LocalSearch:
     polish_plain: int = 2
     # plain shifts on every start before the distinct tracks are iterated to convergence
     warm_iters: int = 12
+
+    def pair_radii(self, reach: float) -> tuple[float, float]:
+        """The pair radii (× diagonal) read at ``reach``: the searched ``[radius_min, radius_max]``
+        spans every reach's, whose reading radii (pair radius × reach) are the same for all."""
+        top, bottom = max(self.reaches), min(self.reaches)
+        return self.radius_min * top / reach, self.radius_max * bottom / reach
 
 
 def _voxel_starts(geom: Geometry, h: float) -> np.ndarray:
@@ -246,21 +254,40 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
 def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch(), *,
                     radius_band: tuple[float, float] = (0.10, 0.22), min_stability: float = 0.875,
                     separation: float = 0.5, order: str = "largest", min_capacity: float = 0.0,
-                    min_search_stability: float = 0.0, progress=None):
+                    min_search_stability: float = 0.0, reach: float | None = None,
+                    avoid=None, min_bins: int = 0, n_bins: int = 64, min_bin_count: float = 5.0,
+                    progress=None):
     """The embedder's choice among the pairs :func:`find_pairs` returns: radius within
     ``radius_band`` × diagonal, effective vertex count at least ``min_capacity``, stable under
     restarts (:func:`pair_stability`) and, if asked, found again by searches on shifted grids
     (:func:`search_stability` ≥ ``min_search_stability``); of these, the most that keep their
     centres at least ``separation`` × the smaller radius apart, ``order`` ("largest" or
     "smallest" radius first) deciding among equally many. ``progress(stage)`` hears the checks,
-    counted. Returns indices into ``c``."""
+    counted. ``reach``: the carriers' reading reach (default the search's first); ``avoid``:
+    ``(centres (k,3), radii (k,))`` of carriers already chosen (radii in this call's units, pair
+    radius × ``reach`` / this reach), kept ``separation`` × the smaller radius away from.
+    ``min_bins``: of ``n_bins`` bins, at least this many must hold ``min_bin_count`` effective
+    vertices (the rest are erased: a carrier is detected on the bits it can read, see
+    :func:`readable_floor`). Returns indices into ``c``."""
     D = geom.diagonal
+    reach = search.reaches[0] if reach is None else float(reach)
     ok = np.flatnonzero((R > radius_band[0] * D) & (R < radius_band[1] * D))
-    if min_capacity > 0:
-        ok = np.asarray([i for i in ok if local_carrier(
-            geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
-            reach=search.reach).capacity
-            >= min_capacity], dtype=np.int64)
+    if avoid is not None and len(avoid[1]) and ok.size:
+        ac, ar = np.asarray(avoid[0]).reshape(-1, 3), np.asarray(avoid[1], dtype=np.float64)
+        d = np.linalg.norm(c[ok][:, None] - ac[None], axis=2)
+        ok = ok[~(d <= separation * np.minimum(R[ok][:, None], ar[None])).any(axis=1)]
+    if min_capacity > 0 or min_bins > 0:
+        def holds(i):
+            car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
+                                reach=reach)
+            if car.capacity < min_capacity:
+                return False
+            if min_bins <= 0:
+                return True
+            index, _ = bin_of(car.norms(geom.V), *car.rho_range, n_bins)
+            return int((effective_counts(index, car.weights, n_bins) >= min_bin_count).sum()) \
+                >= min_bins
+        ok = np.asarray([i for i in ok if holds(i)], dtype=np.int64)
     if ok.size == 0:
         return ok
     if progress:
@@ -277,6 +304,17 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
     conflict = dist <= separation * np.minimum(R[cand][:, None], R[cand][None])
     np.fill_diagonal(conflict, False)
     return cand[_most_separated(conflict)]
+
+
+def readable_floor(n_readings: int, n_bits: int, false_positive_rate: float,
+                   spare: int = 2) -> int:
+    """The fewest readable bins a carrier worth marking has: read whole and every bit right, it
+    must be detected alone among ``n_readings`` readings (Šidák at ``false_positive_rate``: a
+    p-value of 2^-b below rate / readings), with ``spare`` bits to lose. Measured on the shared
+    meshes (reach-2 carriers read over twice their pair radius): carriers with 26–32 of 64 bins
+    readable among ~500 readings were chosen, marked, and never verified."""
+    need = int(np.ceil(np.log2(max(n_readings, 1) / false_positive_rate))) + spare
+    return min(need, n_bits)
 
 
 def _most_separated(conflict: np.ndarray, budget: int = 20000) -> np.ndarray:
