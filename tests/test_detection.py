@@ -135,30 +135,6 @@ def test_detected_after_a_crop_that_keeps_one_carrier_whole(marked):
     assert not detect_arrays(V2, G2, bits, key=KEY, params=PARAMS).detected
 
 
-def test_two_reaches_read_each_pair_at_the_reaches_whose_radii_hold_it():
-    V, F = bumpy(4, seed=5)
-    band = (0.1, 0.25)
-    both = search_for(band, (2.0, 1.0))
-    # one search spans both reaches' pair radii; each reach's reading radii are the band's
-    assert both.radius_min == search_for(band, 2.0).radius_min
-    assert both.radius_max == search_for(band, 1.0).radius_max
-    for r in (1.0, 2.0):
-        lo, hi = both.pair_radii(r)
-        assert (lo * r, hi * r) == pytest.approx((0.7 * band[0], 1.7 * band[1]))
-    g = geometry(analysis_surface(V, F, 1.0), F)
-    found = read_local(V, F, 32, both, min_count=5, geom=g)
-    by = {r: [f for f in found if f.spec.reach == r] for r in (1.0, 2.0)}
-    assert by[1.0] and by[2.0] and len(by[1.0]) + len(by[2.0]) == len(found)
-    D = g.diagonal
-    # the smallest reach takes every pair above the largest's radii, the largest every one below
-    assert all(f.spec.radius >= both.pair_radii(1.0)[0] * D for f in by[1.0])
-    assert all(f.spec.radius <= both.pair_radii(2.0)[1] * D for f in by[2.0])
-    # a pair whose radius both reaches hold is read twice, once at each
-    twice = [f for f in by[2.0] if any(np.array_equal(f.spec.centre, h.spec.centre)
-                                      for h in by[1.0])]
-    assert twice
-
-
 def test_mesh_too_small_for_local_carriers_is_refused():
     m = trimesh.creation.icosphere(subdivisions=2)  # 162 vertices: no carrier holds 64 × 5
     V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)

@@ -12,6 +12,7 @@ from shapes import bumpy
 
 from meshmark import attacks
 from meshmark.carriers import ball, local_carrier, mean_shift
+from meshmark.detection import search_for
 from meshmark.search import (
     LocalSearch,
     _most_separated,
@@ -100,6 +101,49 @@ def test_choose_carriers_keeps_away_from_carriers_chosen_before(bumpy_search):
     # an avoided carrier far away changes nothing
     far = (c[taken] + 10 * g.diagonal, R[taken])
     assert np.array_equal(choose_carriers(g, c, p, R, s, avoid=far, **kw), first)
+
+
+def test_two_reaches_read_each_pair_at_the_reaches_whose_radii_hold_it():
+    band = (0.1, 0.25)
+    both = search_for(band, (2.0, 1.0))
+    # one search spans both reaches' pair radii; each reach's reading radii are the band's
+    assert both.radius_min == search_for(band, 2.0).radius_min
+    assert both.radius_max == search_for(band, 1.0).radius_max
+    for r in (1.0, 2.0):
+        lo, hi = both.pair_radii(r)
+        assert (lo * r, hi * r) == pytest.approx((0.7 * band[0], 1.7 * band[1]))
+    D = 2.0
+    R = D * np.array([0.01, 0.05, 0.08, 0.15, 0.3, 0.5])
+    split = dict(both.readings(R, D))
+    # reach 2 reads pair radii up to 1.7 × 0.25 / 2, and every smaller one; reach 1 from
+    # 0.7 × 0.1 up, and every larger one; the radii both hold are read twice
+    assert split[2.0].tolist() == [0, 1, 2, 3]
+    assert split[1.0].tolist() == [2, 3, 4, 5]
+    # one reach reads every pair
+    assert [i.tolist() for _, i in search_for(band, 1.0).readings(R, D)] == [list(range(6))]
+
+
+def test_radii_too_small_to_hold_a_carrier_are_not_searched(bumpy_search):
+    g, s, c, p, R = bumpy_search
+    held = g.area > 0
+    density = held.sum() / g.area[held].sum()
+    radii = g.diagonal * s.radius_min * s.radius_step ** np.arange(3)
+    # a vertex count that the balls of the first two grid radii hold less than a quarter of
+    need = 4 * density * np.pi * radii[2] ** 2 * 0.99
+    stages = []
+    c2, _, R2 = find_pairs(g, s, min_vertices=need, progress=stages.append)
+    assert 0 < len(R2) < len(R)
+    # every pair of the searched radii is the full search's (the levels are independent)
+    for ci, ri in zip(c2, R2, strict=True):
+        assert (np.linalg.norm(c - ci, axis=1) + np.abs(R - ri)).min() < 1e-9 * g.diagonal
+    assert sum(st.startswith("radius ") for st in stages) == sum(st.startswith("radius ") for st in
+                                                                 _full_stages(g, s))
+    assert len(find_pairs(g, s, min_vertices=1e12)[2]) == 0
+
+
+def _full_stages(g, s):
+    n_r = int(np.floor(np.log(s.radius_max / s.radius_min) / np.log(s.radius_step))) + 1
+    return [f"radius {k}/{n_r}" for k in range(1, n_r + 1)]
 
 
 def test_the_search_reports_its_progress_counted(bumpy_search):

@@ -93,16 +93,10 @@ def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02
                    min_capacity: float = 0.0, progress=None) -> list[tuple[CarrierSpec, Carrier]]:
     """Every local carrier the blind search finds on ``geom`` that can be read: a norm range of
     positive width and at least ``min_capacity`` effective vertices (see :func:`read_local`)."""
-    c, p, R = find_pairs(geom, search, progress=progress)
-    D = geom.diagonal
+    c, p, R = find_pairs(geom, search, min_vertices=min_capacity, progress=progress)
     out = []
-    for reach in search.reaches:
-        # each reach reads the pairs of its own radii (a fixed point may converge a little outside
-        # the searched grid: the smallest reach takes all above, the largest all below)
-        r_lo, r_hi = search.pair_radii(reach)
-        r_lo = 0.0 if reach == max(search.reaches) else r_lo
-        r_hi = np.inf if reach == min(search.reaches) else r_hi
-        for i in np.flatnonzero((R >= r_lo * D) & (R <= r_hi * D)):
+    for reach, take in search.readings(R, geom.diagonal):
+        for i in take:
             car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
                                 reach=reach, range_quantiles=range_quantiles)
             lo, hi = car.rho_range

@@ -104,15 +104,12 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
     detected alone among the readings the extractor will make (:func:`readable_floor`)."""
     search = search_for(params.local_band, params.reaches)
     say = _prefixed(progress, "finding local carriers")
-    c, p, R = find_pairs(geom, search, progress=say)
+    c, p, R = find_pairs(geom, search, min_vertices=params.min_capacity, progress=say)
     # what a carrier must be detected among: the extractor reads every pair at every reach whose
     # radii hold it and whose reading ball can hold the payload (counted here by vertices, not
     # effective ones: about twice the readings, measured on casting and bunny), and the global one
-    D = geom.diagonal
-    n_read = 1 + sum(
-        sum(ball(geom, c[i], reach * R[i]).size >= params.min_capacity
-            for i in np.flatnonzero((R >= lo * D) & (R <= hi * D)))
-        for reach, (lo, hi) in ((r, search.pair_radii(r)) for r in params.reaches))
+    n_read = 1 + sum(sum(ball(geom, c[i], reach * R[i]).size >= params.min_capacity for i in take)
+                     for reach, take in search.readings(R, geom.diagonal))
     floor = readable_floor(n_read, params.n_bits, params.false_positive_rate)
     specs: list[CarrierSpec] = []
     for reach in params.reaches:

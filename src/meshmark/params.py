@@ -97,7 +97,10 @@ class Params:
         with ``python benchmarks/bench_crop.py --cuts 10 --set local_reach=2`` (docs/crop-carriers.md
         "Core-anchored carriers"): far more 50 % and ball crops detected on bunny, spot, elephant
         and dragon, fewer carriers and fewer 10 % / 30 % cuts on bimba, casting and fandisk,
-        detection 2–6× slower; not yet the default.
+        detection 2–6× slower; not yet the default. Several values, e.g. ``(2, 1)``: carriers of
+        each reach, chosen in that order, each away from those chosen before
+        (:func:`meshmark.joint._choose_local`), and the extractor reads every pair at every reach
+        whose radii hold it (``python benchmarks/bench_crop.py --cuts 10 --set local_reach=2,1``).
     local_separation : chosen local carriers' centres are at least this × the smaller reading
         radius apart.
         ``python benchmarks/bench_crop.py --cuts 5 --set local_separation=0.8`` against the default

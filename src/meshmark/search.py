@@ -56,6 +56,19 @@ class LocalSearch:
         top, bottom = max(self.reaches), min(self.reaches)
         return self.radius_min * top / reach, self.radius_max * bottom / reach
 
+    def readings(self, R, diagonal: float):
+        """``[(reach, indices into R)]``: the pairs read at each reach, those whose radii it holds
+        (a fixed point may converge a little outside the searched grid: the smallest reach takes
+        every pair above, the largest every one below; one reach takes all)."""
+        R = np.asarray(R, dtype=np.float64)
+        out = []
+        for reach in self.reaches:
+            lo, hi = self.pair_radii(reach)
+            lo = 0.0 if reach == max(self.reaches) else lo * diagonal
+            hi = np.inf if reach == min(self.reaches) else hi * diagonal
+            out.append((reach, np.flatnonzero((R >= lo) & (R <= hi))))
+        return out
+
 
 def _voxel_starts(geom: Geometry, h: float) -> np.ndarray:
     """One vertex per occupied cube of side h (the first in file order) — the mean-shift starts."""
@@ -100,7 +113,8 @@ def proxy_geometry(geom: Geometry, h: float) -> Geometry:
                     diagonal=geom.diagonal, grid=build_grid(C, A, 2.0 * h))
 
 
-def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, progress=None):
+def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, min_vertices: float = 0.0,
+               progress=None):
     """Every local-carrier geometry the extractor can read on this mesh: converged joint fixed points
     ``(c, c', R)`` of :func:`pair_fixed_point`, distinct.
 
@@ -115,6 +129,10 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, progress=
     of its time (bunny 1.2 s against 2.8 s, dragon 0.5 s against 6.5 s), and its cost per level no
     longer grows with the vertex count. ``proxy_cell = 0`` searches on the mesh itself.
     ``progress(stage)``, if given, hears each radius of the grid and the finishing step, counted.
+    ``min_vertices``: radii of the grid whose largest reading ball (× the largest reach) would hold,
+    at the mesh's mean vertex density, under a quarter of this many vertices are skipped — its
+    carriers could not be read, and tiny radii have the most fixed points (a 2.6k-vertex sphere at
+    reach 2: 42818 pairs and 8 minutes, against 2170 at reach 1).
     Returns ``(c (m,3), c' (m,3), R (m,))``.
     """
     D = geom.diagonal
@@ -136,11 +154,17 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, progress=
             modes[k] = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
         return modes[k]
 
+    # vertices per unit area, for the radii too small to hold a carrier
+    held = geom.area > 0
+    density = held.sum() / max(float(geom.area[held].sum()), 1e-300)
+    top = max(s.reaches)
     found_c, found_p, found_R = [], [], []
     for k in range(n_r):
         if progress:
             progress(f"radius {k + 1}/{n_r}")
         r = D * s.radius_min * s.radius_step ** k
+        if density * np.pi * (top * r) ** 2 < 0.25 * min_vertices:
+            continue
         g = surface(k)
         A = fixed(k, g)
         B = A if kb == 0 else fixed(k + kb, surface(k + kb))
@@ -223,7 +247,8 @@ SEARCH_PHASES = (1.12,)
 
 
 def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), *,
-                     phases=SEARCH_PHASES, progress=None) -> np.ndarray:
+                     phases=SEARCH_PHASES, min_vertices: float = 0.0,
+                     progress=None) -> np.ndarray:
     """Fraction of shifted searches that find each pair ``(c, R)`` again.
 
     The search's radius grid and its voxel starts are tied to the suspect's own diagonal, which a
@@ -231,8 +256,8 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
     carrier is left whole. Measured on dragon: a 10 % plane cut (diagonal × 0.982) left both marked
     carriers whole, and the search found neither — the same search with its radii scaled by 1.06
     or 1.12 found both. A carrier that :func:`find_pairs` finds whatever the phase of its grid is
-    one the extractor finds after a crop. ``progress`` as in :func:`find_pairs`. Returns (m,) in
-    [0, 1].
+    one the extractor finds after a crop. ``progress`` and ``min_vertices`` as in
+    :func:`find_pairs`. Returns (m,) in [0, 1].
     """
     c = np.asarray(c, dtype=np.float64).reshape(-1, 3)
     R = np.asarray(R, dtype=np.float64).ravel()
@@ -243,7 +268,7 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
     for f in phases:
         shifted = replace(search, radius_min=search.radius_min * f,
                           radius_max=search.radius_max * f)
-        c2, _, R2 = find_pairs(geom, shifted, progress=progress)
+        c2, _, R2 = find_pairs(geom, shifted, min_vertices=min_vertices, progress=progress)
         if len(R2) == 0:
             continue
         d = np.linalg.norm(c[:, None] - c2[None], axis=2) + np.abs(R[:, None] - R2[None])
@@ -297,7 +322,8 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
     if min_search_stability > 0 and ok.size:
         say = None if progress is None else (
             lambda stage, m=ok.size: progress(f"searching again for {m} candidates, {stage}"))
-        ok = ok[search_stability(geom, c[ok], R[ok], search, progress=say) >= min_search_stability]
+        ok = ok[search_stability(geom, c[ok], R[ok], search, min_vertices=min_capacity,
+                                 progress=say) >= min_search_stability]
     key = -R[ok] if order == "largest" else R[ok]
     cand = ok[np.argsort(key, kind="stable")]
     dist = np.linalg.norm(c[cand][:, None] - c[cand][None], axis=2)
