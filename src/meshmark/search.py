@@ -301,18 +301,17 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
         ac, ar = np.asarray(avoid[0]).reshape(-1, 3), np.asarray(avoid[1], dtype=np.float64)
         d = np.linalg.norm(c[ok][:, None] - ac[None], axis=2)
         ok = ok[~(d <= separation * np.minimum(R[ok][:, None], ar[None])).any(axis=1)]
-    if min_capacity > 0 or min_bins > 0:
-        def holds(i):
-            car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
-                                reach=reach)
-            if car.capacity < min_capacity:
-                return False
-            if min_bins <= 0:
-                return True
-            index, _ = bin_of(car.norms(geom.V), *car.rho_range, n_bins)
-            return int((effective_counts(index, car.weights, n_bins) >= min_bin_count).sum()) \
-                >= min_bins
-        ok = np.asarray([i for i in ok if holds(i)], dtype=np.int64)
+    def holds(i, bins: bool):
+        car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
+                            reach=reach)
+        if not bins:
+            return car.capacity >= min_capacity
+        index, _ = bin_of(car.norms(geom.V), *car.rho_range, n_bins)
+        return int((effective_counts(index, car.weights, n_bins) >= min_bin_count).sum()) \
+            >= min_bins
+
+    if min_capacity > 0:
+        ok = np.asarray([i for i in ok if holds(i, False)], dtype=np.int64)
     if ok.size == 0:
         return ok
     if progress:
@@ -324,6 +323,9 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
             lambda stage, m=ok.size: progress(f"searching again for {m} candidates, {stage}"))
         ok = ok[search_stability(geom, c[ok], R[ok], search, min_vertices=min_capacity,
                                  progress=say) >= min_search_stability]
+    if min_bins > 0:
+        # after the restarts: their draws follow the candidates' order (pair_stability)
+        ok = np.asarray([i for i in ok if holds(i, True)], dtype=np.int64)
     key = -R[ok] if order == "largest" else R[ok]
     cand = ok[np.argsort(key, kind="stable")]
     dist = np.linalg.norm(c[cand][:, None] - c[cand][None], axis=2)
