@@ -123,27 +123,28 @@ def test_two_reaches_read_each_pair_at_the_reaches_whose_radii_hold_it():
     assert [i.tolist() for _, i in search_for(band, 1.0).readings(R, D)] == [list(range(6))]
 
 
-def test_radii_too_small_to_hold_a_carrier_are_not_searched(bumpy_search):
+def test_radii_only_a_larger_reach_reads_are_skipped_when_too_small_for_a_carrier(bumpy_search):
     g, s, c, p, R = bumpy_search
+    # pair radii from radius_min read at reach 2, from 2 × radius_min at reach 1 too
+    two = replace(s, reaches=(2.0, 1.0))
     held = g.area > 0
     density = held.sum() / g.area[held].sum()
-    radii = g.diagonal * s.radius_min * s.radius_step ** np.arange(3)
-    # a vertex count that the balls of the first two grid radii hold less than a quarter of
-    need = 4 * density * np.pi * radii[2] ** 2 * 0.99
+    radii = g.diagonal * s.radius_min * s.radius_step ** np.arange(4)
+    assert radii[3] < 2 * radii[0] < radii[4 - 1] * s.radius_step
+    # a vertex count that the reach-2 balls of the first three grid radii hold under a quarter of
+    need = 4 * density * np.pi * (2 * radii[2]) ** 2 * 0.99
     stages = []
-    c2, _, R2 = find_pairs(g, s, min_vertices=need, progress=stages.append)
+    c2, _, R2 = find_pairs(g, two, min_vertices=need, progress=stages.append)
     assert 0 < len(R2) < len(R)
-    # every pair of the searched radii is the full search's (the levels are independent)
+    # the radii searched give the full search's pairs (the grid's radii are independent)
     for ci, ri in zip(c2, R2, strict=True):
         assert (np.linalg.norm(c - ci, axis=1) + np.abs(R - ri)).min() < 1e-9 * g.diagonal
-    assert sum(st.startswith("radius ") for st in stages) == sum(st.startswith("radius ") for st in
-                                                                 _full_stages(g, s))
-    assert len(find_pairs(g, s, min_vertices=1e12)[2]) == 0
-
-
-def _full_stages(g, s):
     n_r = int(np.floor(np.log(s.radius_max / s.radius_min) / np.log(s.radius_step))) + 1
-    return [f"radius {k}/{n_r}" for k in range(1, n_r + 1)]
+    assert [st for st in stages if st.startswith("radius ")] == [
+        f"radius {k}/{n_r}" for k in range(1, n_r + 1)]          # every radius is still counted
+    # the radii the smallest reach reads are searched however many vertices a carrier needs
+    c3, _, R3 = find_pairs(g, two, min_vertices=1e12)
+    assert 0 < len(R3) < len(R2)
 
 
 def test_the_search_reports_its_progress_counted(bumpy_search):

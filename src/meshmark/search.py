@@ -132,7 +132,10 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, min_verti
     ``min_vertices``: radii of the grid whose largest reading ball (× the largest reach) would hold,
     at the mesh's mean vertex density, under a quarter of this many vertices are skipped — its
     carriers could not be read, and tiny radii have the most fixed points (a 2.6k-vertex sphere at
-    reach 2: 42818 pairs and 8 minutes, against 2170 at reach 1).
+    reach 2: 42818 pairs and 8 minutes, against 2170 at reach 1). Only radii below those of the
+    smallest reach are skipped: skipping any of those changes which candidates the embedder's
+    restarts draw for (:func:`pair_stability`), and moved casting's default choice from 4 carriers
+    to 3, its 10 % crops detected from 19 to 12 of 20 (measured).
     Returns ``(c (m,3), c' (m,3), R (m,))``.
     """
     D = geom.diagonal
@@ -158,12 +161,13 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, min_verti
     held = geom.area > 0
     density = held.sum() / max(float(geom.area[held].sum()), 1e-300)
     top = max(s.reaches)
+    floor = s.pair_radii(min(s.reaches))[0] * D
     found_c, found_p, found_R = [], [], []
     for k in range(n_r):
         if progress:
             progress(f"radius {k + 1}/{n_r}")
         r = D * s.radius_min * s.radius_step ** k
-        if density * np.pi * (top * r) ** 2 < 0.25 * min_vertices:
+        if r < floor and density * np.pi * (top * r) ** 2 < 0.25 * min_vertices:
             continue
         g = surface(k)
         A = fixed(k, g)
