@@ -204,7 +204,10 @@ class Params:
             raise MeshmarkError(f"local smoothing must be >= 0, not {self.local_smoothing}")
         if isinstance(self.local_reach, list):
             object.__setattr__(self, "local_reach", tuple(self.local_reach))
-        reaches = self.reaches
+        try:
+            reaches = self.reaches
+        except (TypeError, ValueError):
+            reaches = ()
         if not reaches or len(set(reaches)) != len(reaches) or not all(
                 1.0 <= r <= 4.0 for r in reaches):
             raise MeshmarkError(f"local reach must be one or more distinct values in [1, 4], not "
