@@ -20,6 +20,7 @@ from meshmark.search import (
     find_pairs,
     pair_stability,
     proxy_geometry,
+    readable_floor,
     search_stability,
 )
 from meshmark.surface import geometry
@@ -103,6 +104,19 @@ def test_choose_carriers_keeps_away_from_carriers_chosen_before(bumpy_search):
     assert np.array_equal(choose_carriers(g, c, p, R, s, avoid=far, **kw), first)
 
 
+def test_readable_floor_and_choose_carriers_min_bins(bumpy_search):
+    # 2^-b below 1e-6 / readings, 2 bits spare, never above the payload
+    assert readable_floor(1, 64, 1e-6) == 20 + 2
+    assert readable_floor(500, 64, 1e-6) == 29 + 2
+    assert readable_floor(10**9, 32, 1e-6) == 32
+    g, s, c, p, R = bumpy_search
+    kw = dict(radius_band=(0.1, 0.3), separation=1.2, min_capacity=200, n_bins=32)
+    first = choose_carriers(g, c, p, R, s, **kw)
+    assert first.size >= 1
+    assert np.array_equal(choose_carriers(g, c, p, R, s, min_bins=1, **kw), first)
+    assert choose_carriers(g, c, p, R, s, min_bins=33, **kw).size == 0   # more bins than exist
+
+
 def test_two_reaches_read_each_pair_at_the_reaches_whose_radii_hold_it():
     band = (0.1, 0.25)
     both = search_for(band, (2.0, 1.0))
@@ -130,7 +144,7 @@ def test_radii_only_a_larger_reach_reads_are_skipped_when_too_small_for_a_carrie
     held = g.area > 0
     density = held.sum() / g.area[held].sum()
     radii = g.diagonal * s.radius_min * s.radius_step ** np.arange(4)
-    assert radii[3] < 2 * radii[0] < radii[4 - 1] * s.radius_step
+    assert radii[3] < 2 * radii[0] < radii[3] * s.radius_step   # the 4th radius reach 2 only
     # a vertex count that the reach-2 balls of the first three grid radii hold under a quarter of
     need = 4 * density * np.pi * (2 * radii[2]) ** 2 * 0.99
     stages = []

@@ -305,9 +305,13 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
         ac, ar = np.asarray(avoid[0]).reshape(-1, 3), np.asarray(avoid[1], dtype=np.float64)
         d = np.linalg.norm(c[ok][:, None] - ac[None], axis=2)
         ok = ok[~(d <= separation * np.minimum(R[ok][:, None], ar[None])).any(axis=1)]
+    built: dict = {}   # each candidate's carrier, built once for both checks
+
     def holds(i, bins: bool):
-        car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
-                            reach=reach)
+        if i not in built:
+            built[i] = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
+                                     reach=reach)
+        car = built[i]
         if not bins:
             return car.capacity >= min_capacity
         index, _ = bin_of(car.norms(geom.V), *car.rho_range, n_bins)
