@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from meshmark.detection import Extraction, RegionBits, read_local, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params
 from meshmark.smoothing import analysis_surface
+from meshmark.statistics import threshold
 from meshmark.surface import geometry
 from meshmark.watermark import (
     detect_arrays,
@@ -210,6 +212,42 @@ def test_a_keyed_decision_adds_the_margin_test_and_an_unkeyed_one_does_not():
     r = keyed.regions[0]
     assert keyed.detected and r.p_value == 2 * min(r.p_correlation, r.p_margin)
     assert r.p_correlation == plain.regions[0].p_correlation
+
+
+def test_the_global_carrier_and_each_reach_share_the_budget_equally():
+    # one global reading and 40 local ones (30 at reach 1, 10 at reach 2): three groups, a third
+    # of the rate each; the global carrier's p-value is corrected × 3, not over all 41 readings
+    params = Params(method="joint", n_bits=64)
+    bits = np.random.default_rng(2).integers(0, 2, 64)
+    rng = np.random.default_rng(3)
+    read = bits.copy()
+    read[:12] ^= 1                                   # 52 of 64 right
+    regions = [RegionBits(id=0, seed_vertex=-1, n_vertices=9000, bits=read.astype(np.int8),
+                          erased=np.zeros(64, bool), margin=np.where(read == 1, 1.0, -1.0),
+                          kind="global")]
+    for i in range(40):
+        noise = rng.integers(0, 2, 64).astype(np.int8)
+        regions.append(RegionBits(id=i + 1, seed_vertex=-1, n_vertices=900, bits=noise,
+                                  erased=np.zeros(64, bool), margin=np.where(noise, 1.0, -1.0),
+                                  kind="local", reach=1.0 if i < 30 else 2.0))
+    ext = Extraction(method="joint", n_bits=64, regions=tuple(regions), consensus=read,
+                     consensus_erased=np.zeros(64, bool))
+    det = detect_from(ext, bits, params)
+    g = det.regions[0]
+    assert g.p_corrected == pytest.approx(3 * g.p_value, rel=1e-9)
+    assert det.regions[1].p_corrected == pytest.approx(
+        min(1.0, 3 * (1 - (1 - det.regions[1].p_value) ** 30)), rel=1e-9)
+    assert det.regions[-1].level > det.regions[1].level      # 10 readings at reach 2, 30 at 1
+    # 52 of 64 right: detected with its third of the rate, not when corrected over all readings
+    assert g.detected and det.detected and det.false_positive_probability == g.p_corrected
+    assert 1 - (1 - g.p_value) ** 41 > 1e-6
+    assert det.threshold == pytest.approx(threshold(int(bits.sum()), 64 - int(bits.sum()), 1,
+                                                    1e-6 / 3))
+    # alone in a single group (method "global"), the same reading is corrected for itself only
+    alone = detect_from(Extraction(method="global", n_bits=64, regions=(replace(
+        regions[0], kind="region"),), consensus=read, consensus_erased=np.zeros(64, bool)),
+        bits, params)
+    assert alone.regions[0].p_corrected == alone.regions[0].p_value
 
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"

@@ -7,11 +7,13 @@ import pytest
 
 from meshmark.payload import parse_hex
 from meshmark.statistics import (
+    corrected,
     correlation,
     familywise,
     margin_tail,
     margin_tails,
     null_tail_probability,
+    reading_level,
     sign_flip_tail,
     threshold,
 )
@@ -45,6 +47,31 @@ def test_threshold_controls_the_familywise_rate():
         assert 0.5 < tau < 0.8
     assert threshold(32, 32, 8) >= threshold(32, 32, 1)
     assert threshold(2, 2, 1) == float("inf")  # four bits can never be that rare
+
+
+def test_a_shared_budget_corrects_within_each_group_and_splits_the_rate():
+    assert corrected(1e-9, 50) == familywise(1e-9, 50)            # one group: the plain correction
+    assert corrected(1e-9, 50, 3) == pytest.approx(3 * familywise(1e-9, 50))
+    assert corrected(0.5, 10, 2) == 1.0
+    for n, groups in ((1, 2), (50, 2), (500, 3)):
+        level = reading_level(n, groups, 1e-6)
+        assert corrected(level, n, groups) == pytest.approx(1e-6, rel=1e-6)
+        assert corrected(1.01 * level, n, groups) > 1e-6
+    # the global carrier alone in its group needs less than among 50 readings, more than alone
+    assert threshold(32, 32, 1, 1e-6) < threshold(32, 32, 1, 5e-7) < threshold(32, 32, 51, 1e-6)
+
+
+def test_a_shared_budget_keeps_the_familywise_rate_by_monte_carlo():
+    # three groups of fair-coin readings (1, 20 and 200 readings): any false detection at a
+    # rate of 0.05 happens in at most 5 % of trials (+ 3 standard errors)
+    rng = np.random.default_rng(4)
+    rate, trials, sizes = 0.05, 4000, (1, 20, 200)
+    hits = 0
+    for _ in range(trials):
+        hits += any((corrected(p, n, len(sizes)) <= rate) for n in sizes
+                    for p in rng.uniform(size=n))
+    assert hits / trials <= rate + 3 * np.sqrt(rate * (1 - rate) / trials)
+    assert hits / trials > 0.5 * rate                     # and it is not vacuous
 
 
 def _pearson_or_zero(a, b):

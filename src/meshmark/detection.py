@@ -32,9 +32,10 @@ from meshmark.payload import key_schedule, to_hex, unscramble
 from meshmark.search import LocalSearch, find_pairs
 from meshmark.smoothing import analysis_surface
 from meshmark.statistics import (
-    familywise,
+    corrected,
     margin_tails,
     null_tail_probability,
+    reading_level,
     threshold,
 )
 from meshmark.surface import Geometry, geometry
@@ -142,6 +143,7 @@ class RegionBits:
     kind: str = "region"      # "region" (salient / global), "global" or "local" (joint)
     centre: tuple | None = None
     radius: float | None = None
+    reach: float | None = None  # a local carrier's reading reach (× its pair radius)
 
     @property
     def erasures(self) -> int:
@@ -192,6 +194,11 @@ class RegionDetection:
     radius: float | None = None
     p_correlation: float = 1.0    # the tail of eq. 15's correlation alone
     p_margin: float | None = None  # the tail of the margin test alone (keyed extractions)
+    reach: float | None = None
+    # p_value corrected for every reading (its group's share of the budget, budget_groups):
+    # the reading is detected when this is at most the false-positive rate
+    p_corrected: float = 1.0
+    level: float = 0.0            # the p_value this reading had to reach
 
 
 @dataclass(frozen=True)
@@ -213,18 +220,38 @@ class Detection:
         return d
 
 
+def budget_groups(regions) -> tuple[list, dict]:
+    """The groups of readings that share the false-positive budget equally: the whole-surface
+    carrier, and the local carriers of each reach (regions of the paper's methods are one group).
+
+    Why: the correction over all readings alike let the many local readings set the bar for the
+    one global carrier — corrected over ~50 readings it needed a correlation of 0.66 where Cho's
+    method alone needs 0.58, so the default could miss a smoothed or noisy copy that ``global``
+    finds — and, with reach-2 carriers (~500 readings), for the reach-1 ones too. With the budget
+    split, the global carrier is corrected ×2 (τ 0.60) and each reach's carriers over their own
+    count × the number of groups. Returns (each reading's group, readings per group)."""
+    labels = [("local", r.reach) if r.kind == "local" else (r.kind, None) for r in regions]
+    sizes: dict = {}
+    for g in labels:
+        sizes[g] = sizes.get(g, 0) + 1
+    return labels, sizes
+
+
 def detect_from(extraction: Extraction, payload, params: Params = Params()) -> Detection:
     """Decide whether an extraction carries ``payload`` (eq. 15 with a stated false-positive rate).
 
-    A region is detected when, corrected for the number of regions read, the chance that an unmarked
-    mesh has any region scoring as well is at most ``params.false_positive_rate``. Each region's
+    A region is detected when, corrected for the regions read, the chance that an unmarked mesh has
+    any region scoring as well is at most ``params.false_positive_rate``: the budget is split
+    equally between the groups of :func:`budget_groups` (one group, all readings, for the paper's
+    methods and Cho's), Šidák within each (:func:`meshmark.statistics.corrected`). Each region's
     p-value: the exact tail of its correlation (eq. 15); for a keyed extraction the smaller of that
     and the tail of the margin test (:func:`margin_tail`), doubled (Bonferroni over the two tests).
     """
     bits = payload_bits(payload, params)
     regions = extraction.regions
-    n_regions = max(len(regions), 1)
-    out, best_p = [], 1.0
+    labels, sizes = budget_groups(regions)
+    n_groups = max(len(sizes), 1)
+    out, best_fpp = [], 1.0
     if regions:
         # every reading at once: eq. 15 over the read bins from counts (for 0/1 vectors exactly
         # the expression the null's table enumerates, so the tail lookup matches it)
@@ -253,18 +280,23 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
         if extraction.keyed:
             p_margin = float(p_margins[i])
             p = min(1.0, 2.0 * min(p_corr, p_margin))
-        best_p = min(best_p, p)
+        fpp = corrected(p, sizes[labels[i]], n_groups)
+        best_fpp = min(best_fpp, fpp)
         out.append(RegionDetection(
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
             erasures=r.erasures, correlation=c, p_value=p,
-            detected=familywise(p, n_regions) <= params.false_positive_rate, partition=r.partition,
+            detected=fpp <= params.false_positive_rate, partition=r.partition,
             kind=r.kind, centre=r.centre, radius=r.radius, p_correlation=p_corr,
-            p_margin=p_margin,
+            p_margin=p_margin, reach=r.reach, p_corrected=fpp,
+            level=reading_level(sizes[labels[i]], n_groups, params.false_positive_rate),
         ))
     n1 = int(bits.sum())
-    tau = threshold(n1, params.n_bits - n1, n_regions, params.false_positive_rate)
+    # τ of the group of the best reading (all readings, for one group)
+    best = max(range(len(out)), key=lambda i: out[i].correlation, default=None)
+    n_best = sizes[labels[best]] if best is not None else 1
+    tau = threshold(n1, params.n_bits - n1, n_best, params.false_positive_rate / n_groups)
     max_corr = max((r.correlation for r in out), default=0.0)
-    fpp = familywise(best_p, n_regions)
+    fpp = best_fpp
     # Regions of different partitions can share a seed (the same place on the mesh): count places.
     # Local carriers have no seed: each detected one is a place of its own.
     n_det = len({r.seed_vertex if r.kind != "local" else ("local", r.id)
@@ -299,7 +331,7 @@ def local_extraction(found, key, params: Params) -> Extraction:
             out.append(RegionBits(
                 id=i, seed_vertex=-1, n_vertices=f.n_vertices, bits=bits[i], erased=erased[i],
                 margin=margin[i], kind="local", centre=tuple(map(float, f.spec.centre)),
-                radius=float(f.spec.radius)))
+                radius=float(f.spec.radius), reach=float(f.spec.reach)))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
                       keyed=key is not None, **_consensus(out, params.n_bits))
 

@@ -101,16 +101,20 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
     With several reaches (``Params.local_reach``) the carriers of each are chosen in turn, in the
     order given, each kept as far from those chosen before (reading radii) as from its own; the
     larger radii only when none was found. Every carrier must hold enough readable bins to be
-    detected alone among the readings the extractor will make (:func:`readable_floor`)."""
+    detected alone among the readings of its reach the extractor will make, at that reach's share
+    of the false-positive budget (:func:`readable_floor`)."""
     search = search_for(params.local_band, params.reaches)
     say = _prefixed(progress, "finding local carriers")
     c, p, R = find_pairs(geom, search, min_vertices=params.min_capacity, progress=say)
     # what a carrier must be detected among: the extractor reads every pair at every reach whose
     # radii hold it and whose reading ball can hold the payload (counted here by vertices, not
-    # effective ones: about twice the readings, measured on casting and bunny), and the global one
-    n_read = 1 + sum(sum(ball(geom, c[i], reach * R[i]).size >= params.min_capacity for i in take)
-                     for reach, take in search.readings(R, geom.diagonal))
-    floor = readable_floor(n_read, params.n_bits, params.false_positive_rate)
+    # effective ones: about twice the readings, measured on casting and bunny); each reach's
+    # readings share 1/groups of the budget (detection.budget_groups; the global carrier is one)
+    n_groups = len(params.reaches) + (params.method == "joint")
+    floors = {reach: readable_floor(
+        n_groups * sum(ball(geom, c[i], reach * R[i]).size >= params.min_capacity for i in take),
+        params.n_bits, params.false_positive_rate)
+        for reach, take in search.readings(R, geom.diagonal)}
     specs: list[CarrierSpec] = []
     for reach in params.reaches:
         lo, hi = (x / reach for x in params.local_band)   # pair radii
@@ -127,7 +131,7 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
                                   separation=params.local_separation * reach,
                                   order=params.local_order, reach=reach, avoid=avoid,
                                   min_capacity=1.1 * params.min_capacity, min_search_stability=1.0,
-                                  min_bins=floor, n_bins=params.n_bits,
+                                  min_bins=floors[reach], n_bins=params.n_bits,
                                   min_bin_count=1.1 * params.min_bin_count, progress=say)
             if len(sel):
                 specs += [CarrierSpec(c[i], p[i], float(R[i]), reach) for i in sel]

@@ -24,11 +24,10 @@ from importlib import resources
 import numpy as np
 
 from meshmark import __version__
-from meshmark.detection import Detection, Extraction, detect_from, payload_bits
+from meshmark.detection import Detection, Extraction, budget_groups, detect_from, payload_bits
 from meshmark.params import Params
 from meshmark.payload import key_fingerprint, to_hex
 from meshmark.render import VIEWS, png_bytes, render
-from meshmark.statistics import familywise
 
 #: Carrier colours (Tableau 10): the i-th carrier found gets PALETTE[i % 10].
 PALETTE = np.array([
@@ -277,13 +276,16 @@ def evidence_report(V, F, extraction: Extraction, payload, *, key: str | None,
             f'style="background:rgb({rgb})"></span>{r.id}</td><td class="text">{r.kind}</td>'
             f'<td class="text">{html.escape(where)}</td><td>{r.n_vertices}</td><td>{r.erasures}</td>'
             f"<td>{r.correlation:.3f}</td><td>{_fmt_p(r.p_value)}</td>"
-            f"<td>{_fmt_p(familywise(r.p_value, det.n_regions))}</td>"
+            f"<td>{_fmt_p(r.p_corrected)}</td>"
             f'<td class="text">{"found" if r.detected else "–"}</td></tr>')
 
     if best is not None:
         keep = ~extraction.regions[best].erased
         read, n1 = int(keep.sum()), int(bits[keep].sum())
-        plot = null_tail_svg(n1, read - n1, det.n_regions, params.false_positive_rate,
+        # the level of the best reading's group (detection.budget_groups: a share of the rate)
+        labels, sizes = budget_groups(extraction.regions)
+        plot = null_tail_svg(n1, read - n1, sizes[labels[best]],
+                             params.false_positive_rate / len(sizes),
                              det.regions[best].correlation, det.threshold)
         plot_note = (f"The curve is for carrier {det.regions[best].id}, the best reading: {read} of "
                      f"{params.n_bits} bits read ({n1} of the payload's ones among them), the "
@@ -350,8 +352,10 @@ where it was not{tint if global_found else ""}{html.escape(note)}.</p>
 </tbody></table>
 <p class="note">{_rest_note(det, order)}</p>
 <p class="note">p-value: the exact chance that an unmarked carrier correlates at least as well
-(fair random bits); whole-mesh p: the same corrected for all {det.n_regions} readings (Šidák). A
-carrier is "found" when its whole-mesh p is at most {params.false_positive_rate:g}.</p></section>
+(fair random bits); whole-mesh p: the same corrected for all {det.n_regions} readings — the
+rate's budget split equally between the whole-surface carrier and the local carriers of each
+reach, Šidák within each. A carrier is "found" when its whole-mesh p is at most
+{params.false_positive_rate:g}.</p></section>
 <section><h2>How sure</h2>{plot}<p class="note">{html.escape(plot_note)}</p></section>
 <section><h2>Facts</h2><dl class="facts">{facts_html}</dl>
 <h3>Parameters</h3><pre>{params_json}</pre></section>

@@ -9,9 +9,10 @@
   and uses the larger.
 * **The margin test** (:func:`margin_tail`): every bit's agreement weighted by its bin's margin,
   with an exact sign-flip null (:func:`sign_flip_tail`), for keyed readings.
-* **The correction** over readings (:func:`familywise`, Šidák) and the correlation threshold τ a
-  reading must reach (:func:`threshold`). A reading counts as detected when, corrected for the
-  number of readings, the chance that any reading of an unmarked mesh scores as high is at most
+* **The correction** over readings (:func:`familywise`, Šidák; :func:`corrected` when groups of
+  readings share the budget) and the correlation threshold τ a reading must reach
+  (:func:`threshold`). A reading counts as detected when, corrected for the number of readings,
+  the chance that any reading of an unmarked mesh scores as high is at most
   ``false_positive_rate`` (default 1e-6). The decision itself is
   :func:`meshmark.detection.detect_from`.
 """
@@ -101,6 +102,22 @@ def familywise(p: float, n_regions: int) -> float:
     probability ``p`` of reaching (Šidák)."""
     n_regions = max(int(n_regions), 1)
     return float(-np.expm1(n_regions * np.log1p(-min(p, 1.0)))) if p < 1.0 else 1.0
+
+
+def corrected(p: float, n_in_group: int, n_groups: int = 1) -> float:
+    """A reading's p-value corrected for every reading of a detection whose false-positive budget
+    is shared equally by ``n_groups`` groups of readings (weighted Šidák): ``n_groups`` ×
+    :func:`familywise` over the ``n_in_group`` readings of its own group, capped at 1. The reading
+    is detected when this is at most the rate. Valid: each group's chance of any false detection
+    is at most rate / ``n_groups``, so the whole detection's is at most the rate. One group is the
+    plain correction over all readings."""
+    return min(1.0, max(int(n_groups), 1) * familywise(p, n_in_group))
+
+
+def reading_level(n_in_group: int, n_groups: int, false_positive_rate: float) -> float:
+    """The p-value one reading must reach: :func:`corrected` at most ``false_positive_rate``."""
+    share = false_positive_rate / max(int(n_groups), 1)
+    return float(-np.expm1(np.log1p(-share) / max(int(n_in_group), 1)))
 
 
 def threshold(n1: int, n0: int, n_regions: int, false_positive_rate: float = 1e-6) -> float:
