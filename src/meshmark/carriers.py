@@ -316,9 +316,10 @@ def _pair_many(V, area, lo, cell, dims, start, order, ci, cj, gamma, beta, inner
 def mean_shift(geom: Geometry, starts, radius: float, *, taper_start: float = 0.7,
                iters: int = 200, tol: float = 1e-9) -> np.ndarray:
     """Fixed points of the area-weighted mean shift in tapered balls of ``radius`` (NaN if lost)."""
-    lo, cell, dims, start, order = geom.grid
+    lo, cell, dims, start, _ = geom.grid
+    Vs, As, order = geom.packed
     S = np.ascontiguousarray(np.atleast_2d(starts), dtype=np.float64)
-    return _mean_shift_many(geom.V, geom.area, lo, cell, dims, start, order, S, float(radius),
+    return _mean_shift_many(Vs, As, lo, cell, dims, start, order, S, float(radius),
                             float(taper_start), int(iters), float(tol))
 
 
@@ -328,10 +329,11 @@ def pair_fixed_point(geom: Geometry, centres, partners, *, gamma: float, beta: f
 
     Returns ``(c, c', R, converged)`` for every pair (arrays of m rows).
     """
-    lo, cell, dims, start, order = geom.grid
+    lo, cell, dims, start, _ = geom.grid
+    Vs, As, order = geom.packed
     A = np.ascontiguousarray(np.atleast_2d(centres), dtype=np.float64)
     B = np.ascontiguousarray(np.atleast_2d(partners), dtype=np.float64)
-    return _pair_many(geom.V, geom.area, lo, cell, dims, start, order, A, B, float(gamma),
+    return _pair_many(Vs, As, lo, cell, dims, start, order, A, B, float(gamma),
                       float(beta), float(taper_start), int(iters), float(tol), int(plain))
 
 

@@ -10,6 +10,7 @@ components) can be passed in.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -43,6 +44,16 @@ class Geometry:
     @property
     def total_area(self) -> float:
         return float(self.area.sum())
+
+    @cached_property
+    def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(V[order], area[order], arange)``: the grid's vertices stored in cell order, for the
+        ball kernels (:mod:`meshmark.carriers`), which then read memory in sequence instead of
+        jumping through ``order`` — the same vertices summed in the same order, so the same
+        floating-point results."""
+        order = self.grid[4]
+        return (np.ascontiguousarray(self.V[order]), np.ascontiguousarray(self.area[order]),
+                np.arange(order.size, dtype=np.int64))
 
 
 def face_normals_areas(V, F):
