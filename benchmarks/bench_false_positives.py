@@ -5,7 +5,8 @@
 For each mesh (default: the three paper meshes in ../shared/meshes), marks a random 64-bit payload
 with a key (method ``joint``), then reads every carrier once — the global one and every local carrier
 the blind search finds, on the marked and on the unmarked mesh — and decides (the detector's own
-:func:`meshmark.detection.detect_from`, Šidák over every reading) for ``--keys`` wrong keys on the
+:func:`meshmark.detection.detect_from`: every reading corrected, the false-positive budget shared
+equally by the global carrier and each reach's local carriers) for ``--keys`` wrong keys on the
 marked mesh and ``--keys`` random payloads under the right key on the unmarked mesh. Reading is
 key-independent (the keys only permute and mask the bins), so one search serves every key. Printed:
 detections (should be 0), the smallest whole-mesh false-positive probability seen, and the true key's

@@ -119,6 +119,25 @@ def test_mean_shift_of_an_empty_ball_is_nan():
     assert np.all(np.isnan(mean_shift(g, np.array([[10.0, 0, 0]]), 0.5)))
 
 
+def test_packed_kernels_sum_the_same_vertices_in_the_same_order(bumpy_pair):
+    # the kernels read the grid's vertices in cell order (Geometry.packed); through the original
+    # arrays and the grid's order they must give the same fixed points, bit for bit
+    from meshmark.carriers import _mean_shift_many, _pair_many
+
+    _, _, g, (c, p, R) = bumpy_pair
+    lo, cell, dims, start, order = g.grid
+    starts = g.V[:: max(len(g.V) // 40, 1)]
+    plain = _mean_shift_many(g.V, g.area, lo, cell, dims, start, order, starts, 0.3 * R, 0.7,
+                             50, 1e-9)
+    assert np.array_equal(mean_shift(g, starts, 0.3 * R, iters=50), plain, equal_nan=True)
+    jitter = np.random.default_rng(1).normal(scale=0.05 * R, size=(8, 3))
+    ref = _pair_many(g.V, g.area, lo, cell, dims, start, order, c + jitter, p + jitter, 1.0,
+                     1.0, 0.7, 40, 1e-11, 10)
+    got = pair_fixed_point(g, c + jitter, p + jitter, gamma=1.0, beta=1.0, iters=40, plain=10)
+    assert all(np.array_equal(a, b) for a, b in zip(got, ref, strict=True))
+    assert ref[3].any()
+
+
 def _some_pair(g):
     c, p, R = find_pairs(g)
     assert len(c) > 0
