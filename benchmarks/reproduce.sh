@@ -31,6 +31,7 @@ run rd python benchmarks/bench_rd.py --strengths 0.03,0.06,0.1,0.15,0.2 --method
 run watermark python benchmarks/bench_watermark.py --no-igea
 run roundtrip python benchmarks/bench_roundtrip.py --payloads 10
 run false-positives python benchmarks/bench_false_positives.py --keys 1000
+run budget python benchmarks/bench_budget.py
 run security python benchmarks/bench_security.py --keys 10000
 run distortion python benchmarks/bench_distortion.py
 run carriers python benchmarks/bench_carriers.py --cuts 5
