@@ -887,6 +887,27 @@ def test_a_bad_scheduler_address_is_one_line(address, capsys):
     assert rc == 2 and err.count("\n") == 1 and err.startswith("meshmark: error: scheduler"), err
 
 
+def test_a_scheduler_client_that_fails_oddly_is_one_line(capsys, monkeypatch):
+    # distributed's IO loop failing to start in time (a loaded machine) raises a bare
+    # AssertionError from Client(); that too is one line, not a traceback
+    import distributed
+
+    from meshmark.cli import main
+
+    def broken(*args, **kwargs):
+        raise AssertionError
+
+    monkeypatch.setattr(distributed, "Client", broken)
+    d = _fuzz_dir() / "one-mesh"
+    d.mkdir(exist_ok=True)
+    shutil.copy(_fuzz_dir() / "tet.ply", d / "tet.ply")
+    rc = main(["batch", "embed", str(d), "--out", str(d.parent / "sched-out-2"),
+               "--payload", P16, "--scheduler", "tcp://127.0.0.1:1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1, err
+    assert err.startswith("meshmark: error: scheduler") and "AssertionError" in err, err
+
+
 def test_fuzzed_command_lines_fail_in_one_line():
     """Random options and values on every command (a tiny valid mesh, missing files): the exit
     status is 0, 1 or 2, an error is one ``meshmark: error:`` line, nothing escapes as a traceback,

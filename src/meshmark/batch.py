@@ -326,8 +326,12 @@ def _execute(todo: list[Task], options: Options, workers: int, scheduler):
         if own:
             try:
                 client = Client(scheduler, timeout="10s")
-            except (ValueError, TypeError, OSError, TimeoutError) as exc:
-                raise MeshmarkError(f"scheduler {scheduler!r}: cannot connect ({exc})") from None
+            except Exception as exc:  # whatever distributed raises: one line
+                # not only ValueError / OSError / TimeoutError: on a loaded machine distributed's
+                # own IO loop can fail to start within its 10 s and raise a bare AssertionError
+                # (seen in a test run sharing the 2 cores with three benchmarks)
+                why = str(exc) or type(exc).__name__
+                raise MeshmarkError(f"scheduler {scheduler!r}: cannot connect ({why})") from None
         else:
             client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
         try:

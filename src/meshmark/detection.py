@@ -2,8 +2,9 @@
 
 Two halves. The decision, for every method: :class:`Extraction` (what each region or carrier reads,
 key undone) → :func:`detect_from` (eq. 15 per reading and, under a key, the margin test, with the
-exact null tails of :mod:`meshmark.statistics`, Šidák over every reading, the stated false-positive
-rate) → :class:`Detection`.
+exact null tails of :mod:`meshmark.statistics`; every reading corrected, the stated false-positive
+rate shared by the global carrier and each reach's local carriers, :func:`budget_groups`) →
+:class:`Detection`.
 The reading of local carriers (method ``local``):
 
 The extractor does not know where the embedder put its carriers, nor at what scale: it enumerates
@@ -11,10 +12,10 @@ every converged pair fixed point ``(c, c', R)`` the search of :func:`meshmark.se
 finds over a band of radii relative to the suspect's own diagonal, builds each carrier
 (:func:`meshmark.carriers.local_carrier`) and reads its bins (eq. 13). A crop that leaves a carrier's
 two balls whole leaves it exactly as embedded, so it is among them. Every reading enters the
-false-positive correction of the decision (Šidák over all readings, :func:`detect_from`): a suspect
-with two thousand fixed points would need a correlation of about 0.77 (88 % of 64 bits) in one
-carrier at a familywise rate of 10⁻⁶; reading only carriers that can hold the payload keeps it to
-tens (threshold ≈ 0.66).
+false-positive correction of the decision (:func:`detect_from`): a suspect with two thousand fixed
+points would need a correlation of about 0.77 (88 % of 64 bits) in one carrier at a familywise rate
+of 10⁻⁶; reading only carriers that can hold the payload keeps it to tens (threshold ≈ 0.66, 0.69
+at the local carriers' half of the budget).
 """
 
 from __future__ import annotations
