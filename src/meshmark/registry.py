@@ -11,8 +11,9 @@ read from it names the customer (:mod:`meshmark.trace`). The registry is one SQL
   embedding *cancels* (deletes) its reservation. Only confirmed rows are traced.
 
 Distance: random 64-bit payloads are 32 ± 4 bits apart; the default minimum, a quarter of the bits,
-keeps any two issued payloads' correlation at most ½ — under the detection threshold τ ≈ 0.66, so a
-copy marked for one recipient never reads as another's. The key itself is never stored, only its
+keeps any two issued payloads' correlation at most ½ — under the detection thresholds (τ 0.60 for
+the global carrier, ≈ 0.69 for a local one), so a copy marked for one recipient never reads as
+another's. The key itself is never stored, only its
 fingerprint (:func:`meshmark.payload.key_fingerprint`).
 """
 
