@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from meshmark.detection import Extraction, RegionBits
 from meshmark.payload import to_hex
@@ -56,3 +57,27 @@ def test_a_single_copy_is_identified_alone_not_as_a_pair():
     t = trace(_extraction([pays[1]] + [rng.integers(0, 2, 64) for _ in range(10)]),
               [_issued(i + 1, p) for i, p in enumerate(pays)])
     assert t.identified and t.best.issued.id == 2 and t.collusion is None
+
+
+def test_the_pair_test_corrects_as_the_detector_does():
+    # one global reading among 30 local ones: its pair tail is corrected for its group's share
+    # (× 2 groups), not over all 31 readings
+    from dataclasses import replace
+
+    from meshmark.statistics import corrected, familywise
+
+    rng = np.random.default_rng(8)
+    pays = [rng.integers(0, 2, 64) for _ in range(4)]
+    issued = [_issued(i + 1, p) for i, p in enumerate(pays)]
+    common = pays[0] == pays[1]
+    glob = np.where(common, pays[0], rng.integers(0, 2, 64))
+    readings = [glob] + [rng.integers(0, 2, 64) for _ in range(30)]
+    ext = _extraction(readings)
+    ext = replace(ext, regions=(replace(ext.regions[0], kind="global"),
+                                *(replace(r, kind="local", reach=1.0) for r in ext.regions[1:])))
+    c = collusion(ext, issued)
+    n = int(common.sum())
+    tail = 0.5 ** n                                   # every common bit agrees
+    assert {c.first.id, c.second.id} == {1, 2} and c.agreement == c.n_common == n
+    assert c.false_positive_probability == pytest.approx(familywise(corrected(tail, 1, 2), 6),
+                                                         rel=1e-9)

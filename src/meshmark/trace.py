@@ -4,7 +4,8 @@ The suspect is read once, blind (:func:`meshmark.watermark.extract_arrays` under
 payload the registry issued under that key is scored against the reading as
 :func:`meshmark.detection.detect_from` would score it alone: the best carrier's correlation (eq. 15)
 and the exact chance that an unmarked mesh scores as well (eq. 15's tail, or under a key the margin
-test's, whichever is smaller, doubled), corrected for the carriers read (Šidák). Testing M
+test's, whichever is smaller, doubled), corrected for the carriers read (the budget shared by the
+global carrier and each reach's local carriers, :func:`meshmark.detection.budget_groups`). Testing M
 registered payloads is M more chances for a false match, so each payload's probability is corrected
 once more for M; a recipient is identified when the best payload's corrected probability is at most
 the false-positive rate (1e-6 by default). Issued payloads are at least a quarter of their bits
@@ -16,8 +17,8 @@ the bit their payloads share and about ½ where they differ, so no single payloa
 (docs/SECURITY.md). For every pair of issued payloads, the bits where the two agree are read alone:
 for the colluding pair they read as marked, for any other pair about half of them do. Under the
 null (fair random bits: an unmarked mesh, a wrong key) the agreement on those n bits is exactly
-Binomial(n, ½); the best reading's tail is corrected for the readings and for every pair of the
-registry. Tried only when no single recipient is identified.
+Binomial(n, ½); the best reading's tail is corrected for the readings (as the detector corrects
+them) and for every pair of the registry. Tried only when no single recipient is identified.
 """
 
 from __future__ import annotations
@@ -27,11 +28,11 @@ from itertools import combinations
 
 import numpy as np
 
-from meshmark.detection import Extraction, detect_from
+from meshmark.detection import Extraction, budget_groups, detect_from
 from meshmark.params import Params
 from meshmark.payload import parse_hex
 from meshmark.registry import Issued
-from meshmark.statistics import familywise
+from meshmark.statistics import corrected, familywise
 
 
 @dataclass(frozen=True)
@@ -116,14 +117,17 @@ def collusion(extraction: Extraction, issued: list[Issued], params: Params = Par
     bits = [parse_hex(row.payload, params.n_bits) for row in issued]
     read = np.array([r.bits for r in extraction.regions])
     live = ~np.array([r.erased for r in extraction.regions])
+    labels, sizes = budget_groups(extraction.regions)
+    group_size = np.array([sizes[g] for g in labels])
     best = None
     for i, j in combinations(range(len(issued)), 2):
         ok = (bits[i] == bits[j])[None, :] & live
         n = ok.sum(axis=1)
         k = ((read == bits[i][None, :]) & ok).sum(axis=1)
         p = _binomial_tail(k, n)
-        r = int(np.argmin(p))
-        fpp = familywise(familywise(float(p[r]), len(extraction.regions)), n_pairs)
+        each = [corrected(float(p[r]), int(group_size[r]), len(sizes)) for r in range(len(p))]
+        r = int(np.argmin(each))
+        fpp = familywise(each[r], n_pairs)
         if best is None or fpp < best[0]:
             best = (fpp, i, j, int(n[r]), int(k[r]))
     fpp, i, j, n, k = best
