@@ -281,14 +281,14 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
         if extraction.keyed:
             p_margin = float(p_margins[i])
             p = min(1.0, 2.0 * min(p_corr, p_margin))
-        fpp = corrected(p, sizes[labels[i]], n_groups)
-        best_fpp = min(best_fpp, fpp)
+        adjusted = corrected(p, sizes[labels[i]], n_groups)
+        best_fpp = min(best_fpp, adjusted)
         out.append(RegionDetection(
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
             erasures=r.erasures, correlation=c, p_value=p,
-            detected=fpp <= params.false_positive_rate, partition=r.partition,
+            detected=adjusted <= params.false_positive_rate, partition=r.partition,
             kind=r.kind, centre=r.centre, radius=r.radius, p_correlation=p_corr,
-            p_margin=p_margin, reach=r.reach, p_corrected=fpp,
+            p_margin=p_margin, reach=r.reach, p_corrected=adjusted,
             level=reading_level(sizes[labels[i]], n_groups, params.false_positive_rate),
         ))
     n1 = int(bits.sum())
@@ -297,7 +297,6 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
     n_best = sizes[labels[best]] if best is not None else 1
     tau = threshold(n1, params.n_bits - n1, n_best, params.false_positive_rate / n_groups)
     max_corr = max((r.correlation for r in out), default=0.0)
-    fpp = best_fpp
     # Regions of different partitions can share a seed (the same place on the mesh): count places.
     # Local carriers have no seed: each detected one is a place of its own.
     n_det = len({r.seed_vertex if r.kind != "local" else ("local", r.id)
@@ -310,7 +309,7 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
         consensus = np.where(read, votes > 0, consensus).astype(np.int8)
     return Detection(
         detected=n_det > 0, max_correlation=float(max_corr), n_detected_regions=n_det,
-        n_regions=len(out), threshold=tau, false_positive_probability=fpp,
+        n_regions=len(out), threshold=tau, false_positive_probability=best_fpp,
         consensus=to_hex(consensus), regions=tuple(out),
     )
 
