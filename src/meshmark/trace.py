@@ -32,7 +32,7 @@ from meshmark.detection import Extraction, budget_groups, detect_from
 from meshmark.params import Params
 from meshmark.payload import parse_hex
 from meshmark.registry import Issued
-from meshmark.statistics import corrected, familywise
+from meshmark.statistics import familywise
 
 
 @dataclass(frozen=True)
@@ -125,9 +125,12 @@ def collusion(extraction: Extraction, issued: list[Issued], params: Params = Par
         n = ok.sum(axis=1)
         k = ((read == bits[i][None, :]) & ok).sum(axis=1)
         p = _binomial_tail(k, n)
-        each = [corrected(float(p[r]), int(group_size[r]), len(sizes)) for r in range(len(p))]
+        # statistics.corrected, for every reading at once (a registry of m payloads has
+        # m(m − 1)/2 pairs)
+        with np.errstate(divide="ignore"):
+            each = np.minimum(1.0, len(sizes) * -np.expm1(group_size * np.log1p(-np.minimum(p, 1.0))))
         r = int(np.argmin(each))
-        fpp = familywise(each[r], n_pairs)
+        fpp = familywise(float(each[r]), n_pairs)
         if best is None or fpp < best[0]:
             best = (fpp, i, j, int(n[r]), int(k[r]))
     fpp, i, j, n, k = best
