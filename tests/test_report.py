@@ -18,7 +18,7 @@ from meshmark.detection import Extraction, RegionBits, detect_from
 from meshmark.params import Params
 from meshmark.payload import key_fingerprint
 from meshmark.report import GLOBAL_TINT, GREY, PALETTE, carrier_colours, evidence_report, null_tail_svg
-from meshmark.statistics import threshold
+from meshmark.statistics import reading_level, threshold
 
 N = 64
 BITS = np.random.default_rng(3).integers(0, 2, N).astype(np.int8)
@@ -85,7 +85,7 @@ def test_salient_regions_are_coloured_by_their_geodesic_cells(sphere):
 
 def test_null_plot_is_valid_svg_with_the_observed_and_threshold_lines():
     tau = threshold(32, 32, 10)
-    svg = null_tail_svg(32, 32, 10, 1e-6, 0.9, tau)
+    svg = null_tail_svg(32, 32, reading_level(10, 1, 1e-6), 1e-6, 0.9, tau)
     root = ET.fromstring(svg)
     texts = " ".join(t.text or "" for t in root.iter("{http://www.w3.org/2000/svg}text"))
     assert "observed 0.900" in texts and f"τ = {tau:.3f}" in texts

@@ -252,6 +252,7 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
     regions = extraction.regions
     labels, sizes = budget_groups(regions)
     n_groups = max(len(sizes), 1)
+    levels = {g: reading_level(k, n_groups, params.false_positive_rate) for g, k in sizes.items()}
     out, best_fpp = [], 1.0
     if regions:
         # every reading at once: eq. 15 over the read bins from counts (for 0/1 vectors exactly
@@ -289,14 +290,14 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
             detected=adjusted <= params.false_positive_rate, partition=r.partition,
             kind=r.kind, centre=r.centre, radius=r.radius, p_correlation=p_corr,
             p_margin=p_margin, reach=r.reach, p_corrected=adjusted,
-            level=reading_level(sizes[labels[i]], n_groups, params.false_positive_rate),
+            level=levels[labels[i]],
         ))
     n1 = int(bits.sum())
     # τ of the group of the best reading (all readings, for one group)
     best = max(range(len(out)), key=lambda i: out[i].correlation, default=None)
     n_best = sizes[labels[best]] if best is not None else 1
     tau = threshold(n1, params.n_bits - n1, n_best, params.false_positive_rate / n_groups)
-    max_corr = max((r.correlation for r in out), default=0.0)
+    max_corr = out[best].correlation if best is not None else 0.0
     # Regions of different partitions can share a seed (the same place on the mesh): count places.
     # Local carriers have no seed: each detected one is a place of its own.
     n_det = len({r.seed_vertex if r.kind != "local" else ("local", r.id)

@@ -24,7 +24,7 @@ from importlib import resources
 import numpy as np
 
 from meshmark import __version__
-from meshmark.detection import Detection, Extraction, budget_groups, detect_from, payload_bits
+from meshmark.detection import Detection, Extraction, detect_from, payload_bits
 from meshmark.params import Params
 from meshmark.payload import key_fingerprint, to_hex
 from meshmark.render import VIEWS, png_bytes, render
@@ -126,16 +126,16 @@ def _b64(a: np.ndarray) -> str:
     return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
 
 
-def null_tail_svg(n1: int, n0: int, n_readings: int, rate: float, observed: float,
+def null_tail_svg(n1: int, n0: int, level: float, rate: float, observed: float,
                   tau: float, width: int = 640, height: int = 300) -> str:
     """The null distribution of one reading's correlation (eq. 15) as an inline SVG: the exact
     chance P(C ≥ c) that fair random bits (an unmarked carrier) correlate at least c with a payload
     of n1 ones and n0 zeros, on a log scale; the level one reading must reach for the whole-mesh
-    rate over ``n_readings`` (Šidák), the threshold τ and the observed best correlation."""
+    ``rate`` (``level``, :attr:`meshmark.detection.RegionDetection.level`), the threshold τ and
+    the observed best correlation."""
     from meshmark.statistics import null_tail
 
     values, tail = null_tail(int(n1), int(n0))
-    level = -math.expm1(math.log1p(-rate) / max(n_readings, 1))
     floor = min(-20.0, math.floor(math.log10(max(float(tail[-1]), 1e-300))) - 1)
     left, right, top, bottom = 62, 16, 14, 44
     pw, ph = width - left - right, height - top - bottom
@@ -171,7 +171,7 @@ def null_tail_svg(n1: int, n0: int, n_readings: int, rate: float, observed: floa
     parts.append(f'<line x1="{left}" x2="{left + pw}" y1="{y(level):.1f}" y2="{y(level):.1f}" '
                  'stroke="#57606a" stroke-dasharray="5 4"/>'
                  f'<text x="{left + 6}" y="{y(level) - 5:.1f}">level per reading {level:.2g} '
-                 f'(rate {rate:g} over {n_readings} readings)</text>')
+                 f'(whole-mesh rate {rate:g}, shared over every reading)</text>')
     if math.isfinite(tau):
         parts.append(f'<line x1="{x(tau):.1f}" x2="{x(tau):.1f}" y1="{top}" y2="{top + ph}" '
                      f'stroke="#57606a" stroke-dasharray="2 3"/><text x="{x(tau) - 4:.1f}" '
@@ -282,10 +282,7 @@ def evidence_report(V, F, extraction: Extraction, payload, *, key: str | None,
     if best is not None:
         keep = ~extraction.regions[best].erased
         read, n1 = int(keep.sum()), int(bits[keep].sum())
-        # the level of the best reading's group (detection.budget_groups: a share of the rate)
-        labels, sizes = budget_groups(extraction.regions)
-        plot = null_tail_svg(n1, read - n1, sizes[labels[best]],
-                             params.false_positive_rate / len(sizes),
+        plot = null_tail_svg(n1, read - n1, det.regions[best].level, params.false_positive_rate,
                              det.regions[best].correlation, det.threshold)
         plot_note = (f"The curve is for carrier {det.regions[best].id}, the best reading: {read} of "
                      f"{params.n_bits} bits read ({n1} of the payload's ones among them), the "

@@ -104,14 +104,20 @@ def familywise(p: float, n_regions: int) -> float:
     return float(-np.expm1(n_regions * np.log1p(-min(p, 1.0)))) if p < 1.0 else 1.0
 
 
-def corrected(p: float, n_in_group: int, n_groups: int = 1) -> float:
+def corrected(p, n_in_group, n_groups: int = 1):
     """A reading's p-value corrected for every reading of a detection whose false-positive budget
     is shared equally by ``n_groups`` groups of readings (weighted Šidák): ``n_groups`` ×
     :func:`familywise` over the ``n_in_group`` readings of its own group, capped at 1. The reading
     is detected when this is at most the rate. Valid: each group's chance of any false detection
     is at most rate / ``n_groups``, so the whole detection's is at most the rate. One group is the
-    plain correction over all readings."""
-    return min(1.0, max(int(n_groups), 1) * familywise(p, n_in_group))
+    plain correction over all readings. ``p`` and ``n_in_group`` may be arrays (elementwise, an
+    array back); scalars give a float."""
+    p = np.minimum(np.asarray(p, dtype=np.float64), 1.0)
+    n = np.maximum(np.asarray(n_in_group), 1)
+    with np.errstate(divide="ignore"):          # p = 1: log1p(−1) = −inf, familywise 1
+        fw = np.where(p < 1.0, -np.expm1(n * np.log1p(-p)), 1.0)
+    out = np.minimum(1.0, max(int(n_groups), 1) * fw)
+    return float(out) if out.ndim == 0 else out
 
 
 def reading_level(n_in_group: int, n_groups: int, false_positive_rate: float) -> float:

@@ -32,7 +32,7 @@ from meshmark.detection import Extraction, budget_groups, detect_from
 from meshmark.params import Params
 from meshmark.payload import parse_hex
 from meshmark.registry import Issued
-from meshmark.statistics import familywise
+from meshmark.statistics import corrected, familywise
 
 
 @dataclass(frozen=True)
@@ -125,10 +125,7 @@ def collusion(extraction: Extraction, issued: list[Issued], params: Params = Par
         n = ok.sum(axis=1)
         k = ((read == bits[i][None, :]) & ok).sum(axis=1)
         p = _binomial_tail(k, n)
-        # statistics.corrected, for every reading at once (a registry of m payloads has
-        # m(m − 1)/2 pairs)
-        with np.errstate(divide="ignore"):
-            each = np.minimum(1.0, len(sizes) * -np.expm1(group_size * np.log1p(-np.minimum(p, 1.0))))
+        each = corrected(p, group_size, len(sizes))   # every reading at once
         r = int(np.argmin(each))
         fpp = familywise(float(each[r]), n_pairs)
         if best is None or fpp < best[0]:
