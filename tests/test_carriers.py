@@ -9,6 +9,7 @@ from shapes import bumpy, icosphere
 
 from meshmark.carriers import (
     ball,
+    ball_capacities,
     global_carrier,
     local_carrier,
     mean_shift,
@@ -70,6 +71,22 @@ def test_ball_matches_brute_force(R):
     for c in (V[0], V[500], np.array([0.1, -0.2, 0.3])):
         brute = np.flatnonzero(np.linalg.norm(V - c, axis=1) < R)
         assert np.array_equal(ball(g, c, R), brute)
+
+
+def test_ball_capacities_are_the_carriers_capacities_and_the_balls_sizes():
+    V, F = bumpy()
+    g = geometry(V, F)
+    rng = np.random.default_rng(3)
+    C = V[rng.choice(len(V), 12, replace=False)] + 0.01 * rng.normal(size=(12, 3))
+    R = rng.uniform(0.05, 0.8, 12)
+    cap, count = ball_capacities(g, C, R, taper_start=0.7)
+    for k in range(12):
+        car = local_carrier(g, C[k], C[k] + R[k], float(R[k]), taper_start=0.7)
+        assert cap[k] == pytest.approx(car.capacity, rel=1e-12)
+        assert count[k] == ball(g, C[k], R[k]).size
+    # an empty ball holds nothing
+    cap, count = ball_capacities(g, [[10.0, 10.0, 10.0]], [0.1])
+    assert cap[0] == 0.0 and count[0] == 0
 
 
 def test_mean_shift_on_a_sphere_moves_only_radially():

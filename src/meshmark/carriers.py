@@ -313,6 +313,50 @@ def _pair_many(V, area, lo, cell, dims, start, order, ci, cj, gamma, beta, inner
     return C, P, Rs, conv
 
 
+@njit(cache=True, parallel=True)
+def _ball_capacities(V, area, lo, cell, dims, start, order, C, R, inner):
+    """Kish's effective count (Σw)²/Σw² of the tapered balls B(C[s], R[s]), and their vertex counts."""
+    m = C.shape[0]
+    out = np.zeros(m)
+    count = np.zeros(m, dtype=np.int64)
+    for s in prange(m):
+        c = C[s]
+        r = R[s]
+        i0, i1, j0, j1, k0, k1 = _cell_range(lo, cell, dims, c, r)
+        r2 = r * r
+        sw = 0.0
+        sw2 = 0.0
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                base = (i * dims[1] + j) * dims[2]
+                for q in range(base + k0, base + k1 + 1):
+                    for t in range(start[q], start[q + 1]):
+                        v = order[t]
+                        dx = V[v, 0] - c[0]
+                        dy = V[v, 1] - c[1]
+                        dz = V[v, 2] - c[2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 >= r2:
+                            continue
+                        w = area[v] * _taper(np.sqrt(d2) / r, inner)
+                        sw += w
+                        sw2 += w * w
+                        count[s] += 1
+        out[s] = sw * sw / sw2 if sw2 > 0.0 else 0.0
+    return out, count
+
+
+def ball_capacities(geom: Geometry, centres, radii, *, taper_start: float = 0.7):
+    """:attr:`Carrier.capacity` of the tapered balls ``B(centres[s], radii[s])`` — the capacity of
+    the local carriers read over them — without building the carriers, and the number of vertices
+    in each (``ball(geom, c, R).size``); one parallel pass. Returns ``(capacity (m,), count (m,))``."""
+    lo, cell, dims, start, _ = geom.grid
+    Vs, As, order = geom.packed
+    C = np.ascontiguousarray(np.atleast_2d(centres), dtype=np.float64).reshape(-1, 3)
+    R = np.ascontiguousarray(np.broadcast_to(np.asarray(radii, dtype=np.float64), (C.shape[0],)))
+    return _ball_capacities(Vs, As, lo, cell, dims, start, order, C, R, float(taper_start))
+
+
 def mean_shift(geom: Geometry, starts, radius: float, *, taper_start: float = 0.7,
                iters: int = 200, tol: float = 1e-9) -> np.ndarray:
     """Fixed points of the area-weighted mean shift in tapered balls of ``radius`` (NaN if lost)."""

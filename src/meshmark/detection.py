@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, local_carrier
+from meshmark.carriers import Carrier, ball_capacities, local_carrier
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
@@ -98,6 +98,12 @@ def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02
     c, p, R = find_pairs(geom, search, min_vertices=min_capacity, progress=progress)
     out = []
     for reach, take in search.readings(R, geom.diagonal):
+        if min_capacity > 0 and take.size:
+            # most pairs of the smallest radii hold too few vertices to be read: skip them before
+            # building their carriers (the same capacity, computed in one pass; the check below
+            # stays the one that decides)
+            cap, _ = ball_capacities(geom, c[take], reach * R[take], taper_start=search.taper_start)
+            take = take[cap >= min_capacity * (1.0 - 1e-6)]
         for i in take:
             car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
                                 reach=reach, range_quantiles=range_quantiles)

@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, ball
+from meshmark.carriers import Carrier, ball_capacities
 from meshmark.detection import (
     MIN_DETECTABLE_BITS,
     Detection,
@@ -112,7 +112,8 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
     # readings share 1/groups of the budget (detection.budget_groups; the global carrier is one)
     n_groups = len(params.reaches) + (params.method == "joint")
     floors = {reach: readable_floor(
-        n_groups * sum(ball(geom, c[i], reach * R[i]).size >= params.min_capacity for i in take),
+        n_groups * int((ball_capacities(geom, c[take], reach * R[take])[1]
+                        >= params.min_capacity).sum()),
         params.n_bits, params.false_positive_rate)
         for reach, take in search.readings(R, geom.diagonal)}
     specs: list[CarrierSpec] = []

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import local_carrier, mean_shift, pair_fixed_point
+from meshmark.carriers import ball_capacities, local_carrier, mean_shift, pair_fixed_point
 from meshmark.histogram import bin_of, effective_counts
 from meshmark.surface import Geometry, build_grid
 
@@ -319,6 +319,9 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
             >= min_bins
 
     if min_capacity > 0:
+        if ok.size:   # the same capacity in one pass first; holds() decides
+            cap, _ = ball_capacities(geom, c[ok], reach * R[ok], taper_start=search.taper_start)
+            ok = ok[cap >= min_capacity * (1.0 - 1e-6)]
         ok = np.asarray([i for i in ok if holds(i, False)], dtype=np.int64)
     if ok.size == 0:
         return ok
