@@ -117,6 +117,7 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
         params.n_bits, params.false_positive_rate)
         for reach, take in search.readings(R, geom.diagonal)}
     specs: list[CarrierSpec] = []
+    searched: dict = {}   # the shifted searches, the same for every reach
     for reach in params.reaches:
         lo, hi = (x / reach for x in params.local_band)   # pair radii
         # chosen carriers' reading radii in this reach's pair units
@@ -133,7 +134,8 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
                                   order=params.local_order, reach=reach, avoid=avoid,
                                   min_capacity=1.1 * params.min_capacity, min_search_stability=1.0,
                                   min_bins=floors[reach], n_bins=params.n_bits,
-                                  min_bin_count=1.1 * params.min_bin_count, progress=say)
+                                  min_bin_count=1.1 * params.min_bin_count, progress=say,
+                                  searched=searched)
             if len(sel):
                 specs += [CarrierSpec(c[i], p[i], float(R[i]), reach) for i in sel]
                 break

@@ -252,7 +252,7 @@ SEARCH_PHASES = (1.12,)
 
 def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), *,
                      phases=SEARCH_PHASES, min_vertices: float = 0.0,
-                     progress=None) -> np.ndarray:
+                     progress=None, found: dict | None = None) -> np.ndarray:
     """Fraction of shifted searches that find each pair ``(c, R)`` again.
 
     The search's radius grid and its voxel starts are tied to the suspect's own diagonal, which a
@@ -261,7 +261,9 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
     carriers whole, and the search found neither — the same search with its radii scaled by 1.06
     or 1.12 found both. A carrier that :func:`find_pairs` finds whatever the phase of its grid is
     one the extractor finds after a crop. ``progress`` and ``min_vertices`` as in
-    :func:`find_pairs`. Returns (m,) in [0, 1].
+    :func:`find_pairs`. ``found``: a dict that keeps each shifted search's pairs for the next call
+    on the same ``geom`` and ``search`` (the embedder checks each reach's candidates against the
+    same shifted searches). Returns (m,) in [0, 1].
     """
     c = np.asarray(c, dtype=np.float64).reshape(-1, 3)
     R = np.asarray(R, dtype=np.float64).ravel()
@@ -269,10 +271,14 @@ def search_stability(geom: Geometry, c, R, search: LocalSearch = LocalSearch(), 
     if len(R) == 0:
         return hits
     tol = 1e-5 * geom.diagonal
+    found = {} if found is None else found
     for f in phases:
         shifted = replace(search, radius_min=search.radius_min * f,
                           radius_max=search.radius_max * f)
-        c2, _, R2 = find_pairs(geom, shifted, min_vertices=min_vertices, progress=progress)
+        if (shifted, min_vertices) not in found:
+            found[shifted, min_vertices] = find_pairs(geom, shifted, min_vertices=min_vertices,
+                                                      progress=progress)
+        c2, _, R2 = found[shifted, min_vertices]
         if len(R2) == 0:
             continue
         d = np.linalg.norm(c[:, None] - c2[None], axis=2) + np.abs(R[:, None] - R2[None])
@@ -285,7 +291,7 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
                     separation: float = 0.5, order: str = "largest", min_capacity: float = 0.0,
                     min_search_stability: float = 0.0, reach: float | None = None,
                     avoid=None, min_bins: int = 0, n_bins: int = 64, min_bin_count: float = 5.0,
-                    progress=None):
+                    progress=None, searched: dict | None = None):
     """The embedder's choice among the pairs :func:`find_pairs` returns: radius within
     ``radius_band`` × diagonal, effective vertex count at least ``min_capacity``, stable under
     restarts (:func:`pair_stability`) and, if asked, found again by searches on shifted grids
@@ -297,7 +303,8 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
     radius × ``reach`` / this reach), kept ``separation`` × the smaller radius away from.
     ``min_bins``: of ``n_bins`` bins, at least this many must hold ``min_bin_count`` effective
     vertices (the rest are erased: a carrier is detected on the bits it can read, see
-    :func:`readable_floor`). Returns indices into ``c``."""
+    :func:`readable_floor`). ``searched``: :func:`search_stability`'s ``found``, kept by a caller
+    that chooses again on the same mesh. Returns indices into ``c``."""
     D = geom.diagonal
     reach = search.reaches[0] if reach is None else float(reach)
     ok = np.flatnonzero((R > radius_band[0] * D) & (R < radius_band[1] * D))
@@ -333,7 +340,7 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
         say = None if progress is None else (
             lambda stage, m=ok.size: progress(f"searching again for {m} candidates, {stage}"))
         ok = ok[search_stability(geom, c[ok], R[ok], search, min_vertices=min_capacity,
-                                 progress=say) >= min_search_stability]
+                                 progress=say, found=searched) >= min_search_stability]
     if min_bins > 0:
         # after the restarts: their draws follow the candidates' order (pair_stability)
         ok = np.asarray([i for i in ok if holds(i, True)], dtype=np.int64)
