@@ -69,7 +69,7 @@ def _unique_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return edges, inverse.reshape(-1)
 
 
-def _umbrella_operator(n: int, F: np.ndarray) -> sp.csr_matrix:
+def umbrella_operator(n: int, F: np.ndarray) -> sp.csr_matrix:
     """Row-normalised adjacency W (W @ V = mean of the 1-ring) and the has-neighbour mask."""
     edges, _ = _unique_edges(F)
     i = np.concatenate([edges[:, 0], edges[:, 1]])
@@ -190,7 +190,7 @@ def smooth(V, F, iterations, *, step=0.03):
     lam = float(step)
     if not (np.isfinite(lam) and 0 < lam <= 1):
         raise MeshmarkError(f"smoothing step must lie in (0, 1], got {step}")
-    W, has_nb = _umbrella_operator(V.shape[0], F)
+    W, has_nb = umbrella_operator(V.shape[0], F)
     # (1-λ)I + λW on vertices with neighbours, identity on isolated ones.
     keep = np.where(has_nb, 1.0 - lam, 1.0)
     X = V.copy()
