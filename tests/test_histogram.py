@@ -142,3 +142,53 @@ def test_the_range_search_from_prefix_sums_scores_every_candidate_as_the_direct_
     new = _sync_energy_sorted(xs, _prefix_sums(xs, w[order]), lo - mid, hi - mid, offsets, offsets,
                               n_bits, 5, 2 * (top - level), level, variant == "variance")
     assert np.abs(new - old).max() < 1e-9
+
+
+@pytest.mark.parametrize("variant", ["mean", "variance"])
+def test_a_guard_band_keeps_every_norm_inside_its_bin_and_still_reaches_the_target(variant):
+    rng = np.random.default_rng(4)
+    rho = rng.uniform(3.0, 5.0, 4000)
+    bits = rng.integers(0, 2, 64)
+    g = 0.05
+    marked, k = embed_bits(rho, bits, 0.2, rho_range=(3.0, 5.0), variant=variant, guard=g)
+    reading = read_bits(marked, 64, rho_range=(3.0, 5.0), variant=variant, strength=0.2)
+    np.testing.assert_array_equal(reading.bits, bits)
+    # the exponents are solved for the clipped map: changed bins sit on their target
+    changed = k != 1.0
+    assert changed.sum() > 32
+    np.testing.assert_allclose(np.abs(reading.margin[changed]), 1.0, atol=1e-6)
+    index, x = bin_of(marked, 3.0, 5.0, 64)
+    np.testing.assert_array_equal(index, bin_of(rho, 3.0, 5.0, 64)[0])
+    if variant == "mean":
+        assert x.min() >= g - 1e-9 and x.max() <= 1 - g + 1e-9
+    else:
+        assert np.abs(2 * x - 1).max() <= 1 - 2 * g + 1e-9
+
+
+def test_with_a_guard_band_a_hair_of_range_moves_no_norm_across_a_bin_edge():
+    # norms clustered on the bin edges, as on a CAD mesh: Cho's map keeps them there, so the
+    # extractor measuring the range a thousandth of a bin away reads other bins
+    edges = np.linspace(0.0, 8.0, 9)[:-1]
+    rng = np.random.default_rng(5)
+    rho = np.concatenate([e + np.concatenate([rng.uniform(0, 1, 40), np.full(10, 1 - 1e-9),
+                                              np.full(10, 1e-9)]) for e in edges])
+    bits = np.array([1, 0, 1, 1, 0, 0, 1, 0])
+    shift = 0.002   # of a bin width (the bins are 1 wide)
+    for guard, crosses in ((0.0, True), (0.05, False)):
+        marked, _ = embed_bits(rho, bits, 0.1, rho_range=(0.0, 8.0), guard=guard)
+        before = bin_of(marked, 0.0, 8.0, 8)[0]
+        after = bin_of(marked, shift, 8.0 + shift, 8)[0]
+        assert bool((before != after).any()) is crosses
+        if not crosses:
+            np.testing.assert_array_equal(
+                read_bits(marked, 8, rho_range=(shift, 8.0 + shift)).bits, bits)
+
+
+def test_guard_zero_is_chos_map_and_a_bad_guard_is_refused():
+    rng = np.random.default_rng(6)
+    rho = rng.uniform(0.0, 1.0, 1000)
+    bits = rng.integers(0, 2, 16)
+    np.testing.assert_array_equal(embed_bits(rho, bits, 0.1, guard=0.0)[0],
+                                  embed_bits(rho, bits, 0.1)[0])
+    with pytest.raises(MeshmarkError, match="guard band"):
+        embed_bits(rho, bits, 0.1, guard=0.3)

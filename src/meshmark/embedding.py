@@ -239,11 +239,13 @@ def clip_moves(V, V0, limit: float | None) -> np.ndarray:
     return V
 
 
-def push(V, car: Carrier, bin_bits, strength, *, min_count: float, variant: str):
-    """Norm changes that bring ``car``'s bins to their targets (eq. 11–12) from positions V."""
+def push(V, car: Carrier, bin_bits, strength, *, min_count: float, variant: str,
+         guard: float = 0.0):
+    """Norm changes that bring ``car``'s bins to their targets (eq. 11–12) from positions V, every
+    norm kept ``guard`` × the bin width inside its bin (:func:`meshmark.histogram.embed_bits`)."""
     rho = car.norms(V)
     rho_new, _ = embed_bits(rho, bin_bits, strength, rho_range=car.rho_range, weights=car.weights,
-                            min_count=min_count, variant=variant)
+                            min_count=min_count, variant=variant, guard=guard)
     d = rho_new - rho
     with np.errstate(invalid="ignore", divide="ignore"):
         u = (V[car.vertices] - car.origin) / np.where(rho > 0, rho, 1.0)[:, None]
@@ -288,7 +290,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 global_carrier: Callable[[np.ndarray], Carrier] | None = None,
                 global_strength: float | None = None,
                 smoother: Smoother | None = None, tangent_cost: float = 1.0,
-                trace: list | None = None,
+                guard: float = 0.0, trace: list | None = None,
                 progress: Callable[[str], None] | None = None) -> LocalEmbedding:
     """Write ``bin_bits`` into every local carrier of ``specs`` jointly (module doc).
 
@@ -315,7 +317,9 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     carrier is never dropped. ``tangent_cost``: how the global carrier's moves turn along the surface
     (:func:`move_directions`, the normals of V0, its steps clipped to the slide limits; 1: radial);
     the local carriers' joint steps are radial and not slide-clipped (module doc).
-    ``progress(stage)`` is told each step.
+    ``guard``: every push keeps the norms this × the bin width inside their bins (the guard band,
+    :func:`meshmark.histogram.embed_bits`; ``Params.bin_guard``). ``progress(stage)`` is told each
+    step.
     """
     V0 = np.asarray(V0, dtype=np.float64)
     # one symbolic factorisation of the smoothing step for every step of every round
@@ -398,7 +402,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 # centre and range measured on the last marked mesh (as the global method does);
                 # pushing the marked mesh again instead piled the steps up (spot: RMS +33 %)
                 d, u = push(V0, gcar, bin_bits, global_strength, min_count=0.6 * min_count,
-                            variant=variant)
+                            variant=variant, guard=guard)
                 V = V0.copy()
                 V[gcar.vertices] += d[:, None] * move_directions(
                     u, None if normals is None else normals[gcar.vertices], tangent_cost)
@@ -426,7 +430,8 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                     np.maximum.at(cover, car.vertices, car.taper)
             pushes = []
             for car, a in live:
-                d, u = push(V, car, bin_bits, a, min_count=0.6 * min_count, variant=variant)
+                d, u = push(V, car, bin_bits, a, min_count=0.6 * min_count, variant=variant,
+                            guard=guard)
                 t = car.taper if car.taper is not None else 1.0 - cover[car.vertices]
                 pushes.append((car.vertices, u, d, t))
             x = solve_step(len(V), pushes, eps=eps)

@@ -160,12 +160,15 @@ def _levels(variant, strength):
 
 
 @njit(cache=True)
-def _solve_exponents(logs, members, start, weights, target, power, safe_high, span, tol):
+def _solve_exponents(logs, members, start, weights, target, power, safe_high, span, tol,
+                     clip_lo, clip_hi):
     """Per bin b, log₂ k solving ``Σ w·exp(power·k·L) / Σ w = target`` over its vertices
     ``members[start[b]:start[b + 1]]`` (L = the log of the in-bin value, so the sum is the bin's
     statistic, decreasing in k): Newton on log₂ k inside a bracket that every evaluation shrinks,
     bisection where Newton would leave it, and a last step of ``tol`` across the root so the
-    bracket closes on both sides; then the bracket's end on the safe side.
+    bracket closes on both sides; then the bracket's end on the safe side. Each vertex's term
+    ``exp(power·k·L)`` is clipped to ``[clip_lo, clip_hi]`` (the guard band, :func:`embed_bits`;
+    0 and 1 clip nothing).
     """
     n_bits = start.size - 1
     ln2 = np.log(2.0)
@@ -186,8 +189,16 @@ def _solve_exponents(logs, members, start, weights, target, power, safe_high, sp
                     i = members[t]
                     L = logs[i]
                     if L == -np.inf:
-                        continue  # a zero value stays zero for every k > 0
-                    v = weights[i] * np.exp(power * k * L)
+                        f += weights[i] * clip_lo  # a zero value stays zero for every k > 0
+                        continue
+                    g = np.exp(power * k * L)
+                    if g < clip_lo:
+                        f += weights[i] * clip_lo
+                        continue
+                    if g > clip_hi:
+                        f += weights[i] * clip_hi
+                        continue
+                    v = weights[i] * g
                     f += v
                     df += v * power * L
                 f = f / den - target[b]
@@ -209,7 +220,16 @@ def _solve_exponents(logs, members, start, weights, target, power, safe_high, sp
     return out
 
 
-def _exponents(x, index, weights, target, n_bits, variant, *, safe_high) -> np.ndarray:
+def _clip_bounds(variant, guard):
+    """The guard band as bounds on each vertex's term of the bin statistic: ρ̃ in [g, 1 − g]
+    (method I), |ρ̂| ≤ 1 − 2g, so ρ̂² ≤ (1 − 2g)² (method II)."""
+    if variant == "mean":
+        return guard, 1.0 - guard
+    return 0.0, (1.0 - 2.0 * guard) ** 2
+
+
+def _exponents(x, index, weights, target, n_bits, variant, *, safe_high,
+               guard: float = 0.0) -> np.ndarray:
     """Per bin, the exponent k of the in-bin map (eq. 11) that brings the bin's weighted statistic to
     ``target`` (it decreases as k grows), to ``_LOGK_TOL`` in log₂ k within ``2**±_LOGK_SPAN``.
     Where ``safe_high``, the end of the final bracket whose statistic is at or above the target is
@@ -225,7 +245,8 @@ def _exponents(x, index, weights, target, n_bits, variant, *, safe_high) -> np.n
     safe_high = np.ascontiguousarray(np.broadcast_to(safe_high, (n_bits,)), np.bool_)
     log_k = _solve_exponents(np.ascontiguousarray(logs, np.float64), members, start,
                              np.ascontiguousarray(weights, np.float64), target,
-                             1.0 if variant == "mean" else 2.0, safe_high, _LOGK_SPAN, _LOGK_TOL)
+                             1.0 if variant == "mean" else 2.0, safe_high, _LOGK_SPAN, _LOGK_TOL,
+                             *_clip_bounds(variant, guard))
     return 2.0 ** log_k
 
 
@@ -238,6 +259,7 @@ def embed_bits(
     weights=None,
     min_count: int = 5,
     variant: str = "mean",
+    guard: float = 0.0,
 ):
     """Embed one bit per bin into a set of norms (eq. 7–12, Cho's method I or II).
 
@@ -252,6 +274,14 @@ def embed_bits(
     weights : (n,) float, optional — per-norm weights of the bin statistics (default: all 1, Cho's count).
     min_count : int — bins with fewer norms are left unchanged (they will read as erasures).
     variant : {"mean", "variance"} — Cho's method I or II.
+    guard : float in [0, ¼) — a guard band: in every bin that can be read, every marked norm ends
+        at least ``guard`` × the bin width inside its bin's edges (the in-bin value clipped to
+        ``[guard, 1 − guard]``; method II: ``|ρ̂| ≤ 1 − 2·guard``), and the exponents are solved
+        for the clipped map. Cho's map keeps ρ̃ = 0 and 1 fixed, so vertices sitting on a bin edge
+        stay there, and when the extractor's range or centre differs from the embedder's by a
+        thousandth of a bin they cross it: on casting (a CAD mesh) the global carrier's lower range
+        end moved by 1.5e-5 of the diagonal between two fixed-point steps (0.003 bin widths) and
+        its worst bin margin jumped between 0.44 and −0.27, a 2-cycle. 0: Cho's map.
 
     Returns
     -------
@@ -266,6 +296,8 @@ def embed_bits(
     level, hi, lo = _levels(variant, strength)
     if not np.all((0.0 < strength) & (strength < (0.5 if variant == "mean" else 1.0))):
         raise MeshmarkError(f"strength {strength.max()} out of range for the {variant} variant")
+    if not (0.0 <= guard < 0.25):
+        raise MeshmarkError(f"guard band must lie in [0, 0.25) of a bin, not {guard}")
     rho, (rmin, rmax), weights, index, x, counts = _prepare(rho, n_bits, rho_range, weights)
 
     target = np.where(bits == 1, hi, lo)
@@ -275,16 +307,25 @@ def embed_bits(
     need = usable & np.where(bits == 1, current < hi, current > lo)
 
     k = np.where(need, _exponents(x, index, weights, target, n_bits, variant,
-                                  safe_high=bits == 1), 1.0)
-    return _apply(rho, x, index, k, need, rmin, rmax, n_bits, variant), k
+                                  safe_high=bits == 1, guard=guard), 1.0)
+    # with a guard band every readable bin is mapped (those past their target with k = 1: only
+    # their vertices inside the band move)
+    return _apply(rho, x, index, k, (usable if guard > 0 else need), rmin, rmax, n_bits, variant,
+                  guard), k
 
 
-def _apply(rho, x, index, k, need, rmin, rmax, n_bits, variant) -> np.ndarray:
-    """The new norms: the in-bin map with exponent ``k`` on the bins in ``need`` (eq. 12)."""
+def _apply(rho, x, index, k, need, rmin, rmax, n_bits, variant, guard: float = 0.0) -> np.ndarray:
+    """The new norms: the in-bin map with exponent ``k`` on the bins in ``need`` (eq. 12), its
+    in-bin values kept ``guard`` inside the bin's edges (:func:`embed_bits`)."""
     rho_new = rho.copy()
     width = (rmax - rmin) / n_bits
     moved = (index >= 0) & need[np.maximum(index, 0)]
     xm = _power(x[moved], k[index[moved]], variant)
+    if guard > 0:
+        if variant == "mean":
+            xm = np.clip(xm, guard, 1.0 - guard)
+        else:
+            xm = 0.5 * (np.clip(_to_signed(xm), 2.0 * guard - 1.0, 1.0 - 2.0 * guard) + 1.0)
     rho_new[moved] = rmin + width * (index[moved] + xm)
     return rho_new
 

@@ -187,7 +187,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
                           range_quantiles=params.range_quantiles, smoothing=params.local_smoothing,
                           geom0=geom, smoother=smoother, global_carrier=measure_global,
                           global_strength=params.strength, progress=progress, max_move=limit,
-                          tangent_cost=params.tangent_cost,
+                          tangent_cost=params.tangent_cost, guard=params.bin_guard,
                           **(_JOINT_STEPS if with_global else {}))
         marked = res.V
         if progress:

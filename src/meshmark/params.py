@@ -139,6 +139,12 @@ class Params:
         salient method's regions; method joint's local carriers always move radially. Only the
         embedding uses it (a detector needs no setting). None: the method's default,
         :data:`DEFAULT_TANGENT_COST` (0.1 for joint, 1 for the others).
+    bin_guard : methods joint and local: every norm the embedding writes stays this × the bin
+        width inside its bin (a guard band, :func:`meshmark.histogram.embed_bits`), so that a
+        vertex on a bin edge does not cross it when the extractor measures the carrier's origin or
+        range a hair away from where the embedder did. 0 is Cho's map, which keeps the edges
+        fixed. Measured (docs/crop-carriers.md "A guard band at the bin edges"). The salient and
+        global methods use Cho's map as published.
     """
 
     method: str = "joint"
@@ -170,6 +176,7 @@ class Params:
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
     max_rms: float | None = None
     tangent_cost: float | None = None
+    bin_guard: float = 0.05
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),
@@ -219,6 +226,9 @@ class Params:
                                 f"{self.max_distortion}")
         if self.max_rms is not None and not (0.0 < float(self.max_rms) < 1.0):
             raise MeshmarkError(f"RMS budget must lie in (0, 1) of the diagonal, not {self.max_rms}")
+        if not (0.0 <= float(self.bin_guard) < 0.25):
+            raise MeshmarkError(f"bin guard must lie in [0, 0.25) of a bin width, not "
+                                f"{self.bin_guard}")
         if self.n_regions is not None and self.n_regions < 1:
             raise MeshmarkError(f"region count must be positive, not {self.n_regions}")
 
