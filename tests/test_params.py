@@ -44,7 +44,8 @@ def test_a_tangent_cost_outside_0_1_is_refused(bad):
                                  dict(max_rms=2.0), dict(local_band=(0.3, 0.2)),
                                  dict(local_reach=0.5), dict(local_reach=(2.0, 2.0)),
                                  dict(local_reach=(2.0, 5.0)), dict(local_reach=()),
-                                 dict(local_reach="two")])
+                                 dict(local_reach="two"), dict(bin_guard=0.25),
+                                 dict(bin_guard=-0.01), dict(bin_guard=float("nan"))])
 def test_bad_fields_are_one_line_errors(bad):
     with pytest.raises(MeshmarkError) as info:
         Params(**bad)
