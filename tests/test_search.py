@@ -69,6 +69,21 @@ def test_search_stability_finds_its_own_pairs_and_not_arbitrary_points(bumpy_sea
     assert (st == 1.0).sum() >= 3  # the wide shell reaches most pairs whatever the grid's phase
 
 
+def test_search_stability_keeps_its_shifted_searches_for_the_next_call(bumpy_search, monkeypatch):
+    g, s, c, p, R = bumpy_search
+    import meshmark.search as search_module
+    calls = []
+    real = search_module.find_pairs
+    monkeypatch.setattr(search_module, "find_pairs",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    found: dict = {}
+    first = search_stability(g, c[:10], R[:10], s, found=found)
+    second = search_stability(g, c[10:20], R[10:20], s, found=found)
+    assert len(calls) == 1 and len(found) == 1   # one shifted search for both calls
+    np.testing.assert_array_equal(np.concatenate([first, second]),
+                                  search_stability(g, c[:20], R[:20], s))
+
+
 def test_choose_carriers_orders_filters_and_separates(bumpy_search):
     g, s, c, p, R = bumpy_search
     band = (0.1, 0.3)

@@ -189,7 +189,8 @@ def _solve_exponents(logs, members, start, weights, target, power, safe_high, sp
                     i = members[t]
                     L = logs[i]
                     if L == -np.inf:
-                        f += weights[i] * clip_lo  # a zero value stays zero for every k > 0
+                        # a zero value stays zero for every k > 0: the guard's floor
+                        f += weights[i] * clip_lo
                         continue
                     g = np.exp(power * k * L)
                     if g < clip_lo:
