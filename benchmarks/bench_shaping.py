@@ -35,8 +35,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import bench_rd  # benchmarks/bench_rd.py (the script's directory is on the path)
 import numpy as np
-import provenance  # benchmarks/provenance.py (the script's directory is on the path)
+import provenance
 
 from meshmark import attacks
 from meshmark.carriers import global_carrier
@@ -50,14 +51,8 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 DEFAULT = ("bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "fandisk", "casting")
 N_BITS = 64
 STEP = 0.03   # the benchmark's smoothing step (attacks.smooth)
-ATTACKS = {
-    "noise 0.3 %": lambda V, F: attacks.noise(V, F, 0.3, seed=1),
-    "smoothing 10": lambda V, F: attacks.smooth(V, F, 10),
-    "smoothing 30": lambda V, F: attacks.smooth(V, F, 30),
-    "smoothing 50": lambda V, F: attacks.smooth(V, F, 50),
-    "quantization 9 bits": lambda V, F: attacks.quantize(V, F, 9),
-    "simplification 30 %": lambda V, F: attacks.simplify(V, F, 0.3),
-}
+#: the rate–distortion benchmark's attacks, and 50 smoothing steps
+ATTACKS = {**bench_rd.ATTACKS, "smoothing 50": lambda V, F: attacks.smooth(V, F, 50)}
 TARGETS = (0.00015, 0.0003)
 
 
@@ -121,17 +116,6 @@ def read(V, F, bits) -> float:
     return correlation(bits, r.bits)   # erased bins read 0, as the detector's
 
 
-def at_rms(points, target):
-    """Mean correlation interpolated linearly in RMS at ``target`` (None outside the sweep)."""
-    x = np.array([p[0] for p in points])
-    y = np.array([p[1] for p in points])
-    order = np.argsort(x)
-    x, y = x[order], y[order]
-    if not (x[0] <= target <= x[-1]):
-        return None
-    return float(np.interp(target, x, y))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("meshes", nargs="*")
@@ -150,7 +134,7 @@ def main() -> None:
         shaper = Shaper(V0, F)
         diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
         for variant in variants:
-            curves = {a: [] for a in ATTACKS}
+            rows = []   # one per α, as bench_rd.at_rms reads them
             for alpha in alphas:
                 rms, corr = [], {a: [] for a in ATTACKS}
                 for s in range(args.payloads):
@@ -161,16 +145,16 @@ def main() -> None:
                     rms.append(surface_distances(V0, F, V, F, n_samples=100_000).rms / diag)
                     for a, attack in ATTACKS.items():
                         corr[a].append(read(*attack(V, F), bits))
-                for a in ATTACKS:
-                    curves[a].append((float(np.mean(rms)), float(np.mean(corr[a]))))
+                rows.append({"rms": float(np.mean(rms)),
+                             "attacks": {a: (float(np.mean(corr[a])),) for a in ATTACKS}})
             for t in TARGETS:
                 cells = []
                 for a in ATTACKS:
-                    v = at_rms(curves[a], t)
+                    v = bench_rd.at_rms(rows, a, t)
                     cells.append(f"{a} {'—' if v is None else f'{v:.2f}'}")
                 print(f"{name:16s} {variant:14s} RMS {100 * t:g} %: " + ", ".join(cells), flush=True)
-            sweep = ", ".join(f"α {a:g}: {100 * r:.4f} %" for a, (r, _) in
-                              zip(alphas, curves["noise 0.3 %"], strict=True))
+            sweep = ", ".join(f"α {a:g}: {100 * r['rms']:.4f} %" for a, r in
+                              zip(alphas, rows, strict=True))
             print(f"{name:16s} {variant:14s} RMS per α: {sweep}", flush=True)
 
 

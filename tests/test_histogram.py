@@ -184,11 +184,17 @@ def test_with_a_guard_band_a_hair_of_range_moves_no_norm_across_a_bin_edge():
                 read_bits(marked, 8, rho_range=(shift, 8.0 + shift)).bits, bits)
 
 
-def test_guard_zero_is_chos_map_and_a_bad_guard_is_refused():
+def test_without_a_guard_norms_on_bin_edges_stay_and_a_bad_guard_is_refused():
+    # Cho's map fixes ρ̃ = 0: a norm on a bin's lower edge stays exactly there at guard 0 and
+    # moves in by the band at 0.05 (bins of width 1 here)
     rng = np.random.default_rng(6)
-    rho = rng.uniform(0.0, 1.0, 1000)
+    rho = np.concatenate([e + np.concatenate([[0.0], rng.uniform(0, 1, 60)]) for e in range(16)])
     bits = rng.integers(0, 2, 16)
-    np.testing.assert_array_equal(embed_bits(rho, bits, 0.1, guard=0.0)[0],
-                                  embed_bits(rho, bits, 0.1)[0])
+    edges = np.arange(16) * 61
+    plain = embed_bits(rho, bits, 0.1, rho_range=(0.0, 16.0), guard=0.0)[0]
+    guarded = embed_bits(rho, bits, 0.1, rho_range=(0.0, 16.0), guard=0.05)[0]
+    np.testing.assert_array_equal(plain[edges], rho[edges])
+    np.testing.assert_allclose(guarded[edges], rho[edges] + 0.05, atol=1e-12)
+    rho = rng.uniform(0.0, 1.0, 1000)
     with pytest.raises(MeshmarkError, match="guard band"):
         embed_bits(rho, bits, 0.1, guard=0.3)

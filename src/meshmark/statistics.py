@@ -97,11 +97,15 @@ def null_tail_probability(corr: float, n1: int, n0: int) -> float:
     return float(tail[i]) if i < tail.size else 0.0
 
 
-def familywise(p: float, n_regions: int) -> float:
+def familywise(p, n_regions):
     """Chance that at least one of ``n_regions`` independent regions reaches a level each has
-    probability ``p`` of reaching (Šidák)."""
-    n_regions = max(int(n_regions), 1)
-    return float(-np.expm1(n_regions * np.log1p(-min(p, 1.0)))) if p < 1.0 else 1.0
+    probability ``p`` of reaching (Šidák). ``p`` and ``n_regions`` may be arrays (elementwise, an
+    array back); scalars give a float."""
+    p = np.minimum(np.asarray(p, dtype=np.float64), 1.0)
+    n = np.maximum(np.asarray(n_regions), 1)
+    with np.errstate(divide="ignore"):          # p = 1: log1p(−1) = −inf, familywise 1
+        out = np.where(p < 1.0, -np.expm1(n * np.log1p(-p)), 1.0)
+    return float(out) if out.ndim == 0 else out
 
 
 def corrected(p, n_in_group, n_groups: int = 1):
@@ -112,11 +116,7 @@ def corrected(p, n_in_group, n_groups: int = 1):
     is at most rate / ``n_groups``, so the whole detection's is at most the rate. One group is the
     plain correction over all readings. ``p`` and ``n_in_group`` may be arrays (elementwise, an
     array back); scalars give a float."""
-    p = np.minimum(np.asarray(p, dtype=np.float64), 1.0)
-    n = np.maximum(np.asarray(n_in_group), 1)
-    with np.errstate(divide="ignore"):          # p = 1: log1p(−1) = −inf, familywise 1
-        fw = np.where(p < 1.0, -np.expm1(n * np.log1p(-p)), 1.0)
-    out = np.minimum(1.0, max(int(n_groups), 1) * fw)
+    out = np.minimum(1.0, max(int(n_groups), 1) * np.asarray(familywise(p, n_in_group)))
     return float(out) if out.ndim == 0 else out
 
 
