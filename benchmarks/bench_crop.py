@@ -129,6 +129,19 @@ def _detected(V, F, bits, key, params) -> tuple[bool, bool]:
     return det.detected, alone
 
 
+def parse_sets(items) -> dict:
+    """``--set FIELD=VALUE`` items -> Params keyword arguments: a number, a tuple of numbers
+    (``local_band=0.08,0.2``) or a string."""
+    extra = {}
+    for item in items:
+        k, v = item.split("=", 1)
+        try:
+            extra[k] = tuple(float(x) for x in v.split(",")) if "," in v else float(v)
+        except ValueError:
+            extra[k] = v
+    return extra
+
+
 def mesh_path(name: str) -> str:
     """A mesh file, or the name of one in ../shared/meshes (``bunny_12942v``); one-line exit if
     neither exists."""
@@ -155,13 +168,7 @@ def main() -> None:
                     help="a Params field, e.g. local_separation=0.8 or local_band=0.08,0.2")
     args = ap.parse_args()
     then_attack(args.then)  # a bad --then fails here, before any mesh is marked
-    extra = {}
-    for item in args.set:
-        k, v = item.split("=", 1)
-        try:
-            extra[k] = tuple(float(x) for x in v.split(",")) if "," in v else float(v)
-        except ValueError:
-            extra[k] = v
+    extra = parse_sets(args.set)
     paths = [mesh_path(m) for m in args.meshes] or [str(SHARED / f"{n}.ply") for n in DEFAULT]
     print(f"method {args.method}, strength {args.strength or 'default'}, {args.cuts} crops per kind"
           f"{', ' + ', '.join(args.set) if args.set else ''}"

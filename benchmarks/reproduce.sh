@@ -28,6 +28,7 @@ SELECTED=("$@")
 run bench meshmark bench --quick --out docs
 run strength-0.1 meshmark bench --quick --strength 0.1 --out docs/strength-0.1
 run rd python benchmarks/bench_rd.py --strengths 0.03,0.06,0.1,0.15,0.2 --methods joint,global
+run guard python benchmarks/bench_guard.py
 run shaping python benchmarks/bench_shaping.py --variants cho,mask:1,mask:2,aware:0.05:20,aware:0.1:20,aware:0.3:10
 run watermark python benchmarks/bench_watermark.py --no-igea
 run roundtrip python benchmarks/bench_roundtrip.py --payloads 10
@@ -47,8 +48,8 @@ run scale-1m python benchmarks/bench_scale.py --sizes igea4x --repeat 1 --timeou
 run tangent python benchmarks/bench_tangent.py --costs 1,0.1,0.05
 run crop python benchmarks/bench_crop.py --cuts 20 --method joint
 run crop-radial python benchmarks/bench_crop.py --cuts 20 --method joint --set tangent_cost=1
+run crop-mixed python benchmarks/bench_crop.py --cuts 20 --method joint --set local_reach=2,1
 run crop-reach2 python benchmarks/bench_crop.py --cuts 10 --method joint --set local_reach=2
-run crop-mixed python benchmarks/bench_crop.py --cuts 10 --method joint --set local_reach=2,1
 run crop-then-noise-0.1 python benchmarks/bench_crop.py --cuts 5 --method joint --then noise:0.1
 run crop-then-simplify-30 python benchmarks/bench_crop.py --cuts 5 --method joint --then simplify:30
 run crop-then-smooth-10 python benchmarks/bench_crop.py --cuts 5 --method joint --then smooth:10

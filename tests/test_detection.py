@@ -70,8 +70,9 @@ def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked, ext
     ext = extraction
     diag = report.bbox_diagonal
     for rep in report.regions:
-        same = [r for r in ext.regions
-                if np.linalg.norm(np.subtract(r.centre, rep.centre)) < 1e-6 * diag]
+        # the same pair may be read at several reaches: the reported one is read at its own
+        same = [r for r in ext.regions if r.reach == rep.reach
+                and np.linalg.norm(np.subtract(r.centre, rep.centre)) < 1e-6 * diag]
         assert len(same) == 1
         read = ~same[0].erased
         assert np.array_equal(same[0].bits[read], bits[read])

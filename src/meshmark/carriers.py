@@ -35,7 +35,7 @@ origin and range on a suspect mesh, blind, to a small fraction of a bin width. T
       statistic, and wiped out by any re-meshing. From ``o`` the norms grow across the patch and a
       displacement along the surface normal changes them at a rate ``u·n ≥ cos 45°`` (h = 1).
     * **range**: weighted tail means of the norms (continuous in the weights, unlike min/max).
-    * **reach** (``Params.local_reach``; the default reads reach 2, then 1): with reach > 1 the bins are read over
+    * **reach** (``Params.local_reach``, default 1): with reach > 1 the bins are read over
       ``B(c, reach·R)`` while the axis, origin and range still come from the pair's own ball
       ``B(c, R)`` — the core — alone: a crop must leave the two pair balls whole for the carrier to
       be found exactly, and may then take part of the reading ball, which only removes vertices

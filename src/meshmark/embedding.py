@@ -469,6 +469,7 @@ class RegionReport:
     kind: str = "region"      # "region" (salient / global methods), "global" or "local" (joint)
     centre: tuple | None = None   # local carriers: the mean-shift centre and radius
     radius: float | None = None
+    reach: float | None = None    # local carriers: the reading ball, × radius (Params.local_reach)
 
 
 @dataclass(frozen=True)

@@ -222,7 +222,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
                 id=len(reports), seed_vertex=-1, n_vertices=found[j].n_vertices, marked=True,
                 bits_read_back=int((~r.erased & (r.bits == bin_bits)).sum()), erasures=r.n_erasures,
                 errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
-                radius=float(found[j].spec.radius)))
+                radius=float(found[j].spec.radius), reach=float(found[j].spec.reach)))
         return res, marked, reports, global_found
 
     res, marked, reports, global_found = attempt(specs)

@@ -93,16 +93,17 @@ class Params:
         and its axis, origin and range come from the pair's own ball (the core) alone
         (:func:`meshmark.carriers.local_carrier`): a crop that leaves the pair whole and takes part
         of the reading ball leaves the carrier's geometry exact and only removes vertices from its
-        bins. Several values: carriers of each reach, chosen in that order, each away from those
+        bins. 1, the default: the carrier is its pair ball, geometry from all of it. Several
+        values, e.g. ``(2, 1)``: carriers of each reach, chosen in that order, each away from those
         chosen before (:func:`meshmark.joint._choose_local`); the extractor reads every pair at
-        every reach whose radii hold it. The default ``(2, 1)``: core-anchored carriers first, then
-        plain pair balls (reach 1) where no reach-2 carrier fits. Measured with ``python
-        benchmarks/bench_crop.py --cuts 20 --method joint`` against reach 1 alone (``--set
-        local_reach=1``; docs/crop-carriers.md "Mixed reaches"): summed over the seven meshes far
-        more 50 % and ball crops detected (86 / 90 of 140 against 57 / 60) and 30 % cuts (125
-        against 108), 10 % the same; detection reads 5–14× as many carriers (2–4× slower).
-        Reach 2 alone lost carriers and 10 % / 30 % cuts on bimba, casting and fandisk
-        (``--set local_reach=2``), which reach 1 fills.
+        every reach whose radii hold it. Measured with ``python benchmarks/bench_crop.py --cuts 20
+        --method joint --set local_reach=2,1`` against the default (docs/crop-carriers.md "Mixed
+        reaches"): summed over the seven meshes 137 / 123 / 82 / 83 of 140 plane 10 / 30 / 50 % and
+        ball crops detected against 139 / 108 / 57 / 60, but bunny lower on every kind (3 local
+        carriers against 5), detection 4–5× slower (5–14× the readings) and the test suite about
+        twice as long: not the default until the search at the small pair radii that reach 2
+        reads is faster. Reach 2 alone (``--set local_reach=2``, 10 crops) lost carriers and
+        10 % / 30 % cuts on bimba, casting and fandisk.
     local_separation : chosen local carriers' centres are at least this × the smaller reading
         radius apart.
         ``python benchmarks/bench_crop.py --cuts 5 --set local_separation=0.8`` against the default
@@ -174,7 +175,7 @@ class Params:
     local_separation: float = 1.2
     local_smoothing: float = 1.0
     local_order: str = "smallest"
-    local_reach: float | tuple[float, ...] = (2.0, 1.0)
+    local_reach: float | tuple[float, ...] = 1.0
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
     max_rms: float | None = None
     tangent_cost: float | None = None
