@@ -103,11 +103,10 @@ class Params:
         carriers against 5: two reach-2 carriers stall short of their targets, one with bins
         1.8× as wide as the distortion bound), detection 4–5× slower (5–14× the readings; bunny
         in-process 10.7 s against 2.6 s, 8–11 s of it the pair search, over half of that at the
-        small pair radii only reach 2 reads), and
-        the test suite ran 44 minutes beside the crop benchmark, the quick start's demo over its
-        10-minute limit: not the default until that search is faster and bunny keeps its
-        carriers. Reach 2 alone (``--set local_reach=2``, 10 crops) lost carriers and 10 % / 30 %
-        cuts on bimba, casting and fandisk.
+        small pair radii only reach 2 reads), and the test suite ran 44 minutes beside the crop
+        benchmark, the quick start's demo over its 10-minute limit: not the default until that
+        search is faster and bunny keeps its carriers. Reach 2 alone (``--set local_reach=2``,
+        10 crops) lost carriers and 10 % / 30 % cuts on bimba, casting and fandisk.
     local_separation : chosen local carriers' centres are at least this × the smaller reading
         radius apart.
         ``python benchmarks/bench_crop.py --cuts 5 --set local_separation=0.8`` against the default
