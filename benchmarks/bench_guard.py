@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 from bench_crop import DEFAULT, SHARED, mesh_path, parse_sets
@@ -32,7 +33,7 @@ def run(path: str, guards: tuple[float, ...], extra: dict) -> str:
     V, F = mesh.vertices, mesh.faces
     bits = np.random.default_rng(0).integers(0, 2, 64)   # bench_crop.run's payload and key
     lines = []
-    name = path.rsplit("/", 1)[-1].removesuffix(".ply")
+    name = Path(path).stem
     for g in guards:
         params = Params(**{**extra, "bin_guard": g})
         try:

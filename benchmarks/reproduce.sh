@@ -48,8 +48,9 @@ run scale-1m python benchmarks/bench_scale.py --sizes igea4x --repeat 1 --timeou
 run tangent python benchmarks/bench_tangent.py --costs 1,0.1,0.05
 run crop python benchmarks/bench_crop.py --cuts 20 --method joint
 run crop-radial python benchmarks/bench_crop.py --cuts 20 --method joint --set tangent_cost=1
-run crop-mixed python benchmarks/bench_crop.py --cuts 20 --method joint --set local_reach=2,1
+run crop-mixed-guard python benchmarks/bench_crop.py --cuts 20 --method joint --set local_reach=2,1
 run crop-reach2 python benchmarks/bench_crop.py --cuts 10 --method joint --set local_reach=2
+run crop-mixed python benchmarks/bench_crop.py --cuts 10 --method joint --set local_reach=2,1
 run crop-then-noise-0.1 python benchmarks/bench_crop.py --cuts 5 --method joint --then noise:0.1
 run crop-then-simplify-30 python benchmarks/bench_crop.py --cuts 5 --method joint --then simplify:30
 run crop-then-smooth-10 python benchmarks/bench_crop.py --cuts 5 --method joint --then smooth:10

@@ -101,9 +101,9 @@ class Params:
         reaches"): summed over the seven meshes 137 / 123 / 82 / 83 of 140 plane 10 / 30 / 50 % and
         ball crops detected against 139 / 108 / 57 / 60, but bunny lower on every kind (3 local
         carriers against 5: two reach-2 carriers stall short of their targets, one with bins
-        1.8× as wide as the distortion bound), detection 4–5× slower (5–14× the readings; bunny
-        in-process 10.7 s against 2.6 s, 8–11 s of it the pair search, over half of that at the
-        small pair radii only reach 2 reads), and the test suite ran 44 minutes beside the crop
+        1.8× as wide as the distortion bound, a prototype trace), detection 4–5× slower (5–14× the
+        readings; the benchmark's uncut bunny 15.2 s against 3.3 s, most of it the pair search at
+        the small pair radii only reach 2 reads), and the test suite ran 44 minutes beside the crop
         benchmark, the quick start's demo over its 10-minute limit: not the default until that
         search is faster and bunny keeps its carriers. Reach 2 alone (``--set local_reach=2``,
         10 crops) lost carriers and 10 % / 30 % cuts on bimba, casting and fandisk.
