@@ -56,6 +56,8 @@ ALL_ATTACKS = [
     ("crop_plane", lambda V, F, s: attacks.crop_plane(V, F, 0.3, seed=s)),
     ("crop_ball", lambda V, F, s: attacks.crop_ball(V, F, 0.5, seed=s)),
     ("reorder", lambda V, F, s: attacks.reorder(V, F, seed=s)),
+    ("mirror", lambda V, F, s: attacks.mirror(V, F, axis=s % 3)),
+    ("flip_faces", lambda V, F, s: attacks.flip_faces(V, F)),
 ]
 
 
@@ -345,6 +347,35 @@ def test_reorder_is_a_permutation(sphere):
     assert trimesh.Trimesh(V2, F2, process=False).volume == pytest.approx(
         trimesh.Trimesh(V, F, process=False).volume
     )
+
+
+# --- orientation ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_mirror_reflects_and_reverses_the_winding(sphere, axis):
+    V, F = sphere
+    V2, F2 = attacks.mirror(V, F, axis=axis)
+    keep = [k for k in range(3) if k != axis]
+    np.testing.assert_array_equal(V2[:, keep], V[:, keep])
+    np.testing.assert_array_equal(V2[:, axis], -V[:, axis])
+    np.testing.assert_array_equal(F2, F)
+    vol = trimesh.Trimesh(V, F, process=False).volume
+    assert vol > 0 and trimesh.Trimesh(V2, F2, process=False).volume == pytest.approx(-vol)
+    # mirror then flip: a reflection with the orientation kept outward
+    V3, F3 = attacks.flip_faces(V2, F2)
+    assert trimesh.Trimesh(V3, F3, process=False).volume == pytest.approx(vol)
+    with pytest.raises(MeshmarkError):
+        attacks.mirror(V, F, axis=3)
+
+
+def test_flip_faces_reverses_each_face_and_nothing_else(sphere):
+    V, F = sphere
+    V2, F2 = attacks.flip_faces(V, F)
+    np.testing.assert_array_equal(V2, V)
+    np.testing.assert_array_equal(_canonical_faces(F2[:, ::-1]), _canonical_faces(F))
+    assert trimesh.Trimesh(V2, F2, process=False).volume == pytest.approx(
+        -trimesh.Trimesh(V, F, process=False).volume)
 
 
 # --- bad input ------------------------------------------------------------------------------------

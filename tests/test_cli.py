@@ -222,6 +222,12 @@ def test_embed_and_detect_local_on_a_real_mesh(tmp_path, capsys):
     assert main(["attack", str(out), str(noisy), "--noise", "0.1", "--seed", "3", "--quiet"]) == 0
     assert main(["detect", str(noisy), "--payload", PAYLOAD, "--key", "k", "--method", "local",
                  "--quiet"]) == 0
+    # mirrored, or its faces flipped: the carriers' axes turn over, the extractor reads both signs
+    for flag in (["--mirror", "y"], ["--flip-faces"]):
+        turned = tmp_path / "turned.ply"
+        assert main(["attack", str(out), str(turned), *flag, "--quiet"]) == 0
+        assert main(["detect", str(turned), "--payload", PAYLOAD, "--key", "k", "--method",
+                     "local", "--quiet"]) == 0
     # the unmarked original is not detected (exit 1)
     assert main(["detect", str(src), "--payload", PAYLOAD, "--key", "k", "--method", "local",
                  "--quiet"]) == 1

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from shapes import bumpy
 
 from meshmark import attacks
-from meshmark.carriers import ball
+from meshmark.carriers import ball, local_carrier
 from meshmark.detection import Extraction, RegionBits, read_local, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params
@@ -115,6 +115,43 @@ def test_detected_after_rotation_scaling_translation(marked):
     R = Rotation.from_euler("xyz", [0.4, -1.1, 2.0]).as_matrix()
     W2 = 3.7 * W @ R.T + np.array([5.0, -2.0, 11.0])
     assert detect_arrays(W2, F, bits, key=KEY, params=PARAMS).detected
+
+
+@pytest.mark.parametrize("change", ["flip the faces", "mirror", "mirror and flip"])
+def test_local_carriers_read_whatever_the_faces_orientation(marked, change):
+    # a carrier's axis takes its sign from the faces' winding: flipping the faces (exporters,
+    # "recalculate normals") or mirroring the mesh reverses it, and the extractor reads both signs
+    V, F, W, bits, report = marked
+    W2 = W * np.array([-1.0, 1.0, 1.0]) if "mirror" in change else W
+    F2 = F[:, ::-1] if "flip" in change else F
+    found = read_local(W2, F2, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1)
+    det = detect_from(local_extraction(found, KEY, PARAMS), bits, PARAMS)
+    assert det.detected
+    centres = [np.array(r.centre) * (np.array([-1.0, 1.0, 1.0]) if "mirror" in change else 1.0)
+               for r in report.regions]
+    tol = 1e-6 * np.linalg.norm(np.ptp(W, axis=0))
+    for c in centres:   # every reported carrier found, read right, at the sign the change implies
+        j = next(j for j, f in enumerate(found) if np.linalg.norm(f.spec.centre - c) < tol)
+        assert found[j].mirrored == (change != "mirror and flip")
+        assert det.regions[j].detected and det.regions[j].correlation == pytest.approx(1.0)
+    # unmarked: still not detected, reading both signs
+    assert not detect_arrays(V * np.array([-1.0, 1.0, 1.0]), F, bits, key=KEY,
+                             params=PARAMS).detected
+
+
+def test_both_signs_of_the_axis_are_carriers_mirrored():
+    V, F = bumpy(4, seed=2)
+    g = geometry(analysis_surface(V, F), F)
+    gm = geometry(analysis_surface(V * np.array([-1.0, 1.0, 1.0]), F), F)
+    c, p, R = np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.0, 0.95]), 0.35
+    car = local_carrier(g, c, p, R)
+    twin = local_carrier(gm, c * [-1, 1, 1], p * [-1, 1, 1], R, flip=True)
+    np.testing.assert_allclose(twin.axis, car.axis * [-1, 1, 1], atol=1e-12)
+    np.testing.assert_allclose(twin.origin, car.origin * [-1, 1, 1], atol=1e-12)
+    np.testing.assert_allclose(twin.rho_range, car.rho_range, rtol=1e-12)
+    flipped = local_carrier(g, c, p, R, flip=True)
+    np.testing.assert_allclose(flipped.axis, -car.axis)
+    assert np.dot(flipped.origin - c, car.axis) > 0 > np.dot(car.origin - c, car.axis)
 
 
 def test_detected_after_a_crop_that_keeps_one_carrier_whole(marked):

@@ -399,6 +399,27 @@ def crop_ball(V, F, fraction_kept, *, center=None, seed=0, return_map=False):
     return (V2, F2, vmap) if return_map else (V2, F2)
 
 
+def mirror(V, F, *, axis=0):
+    """Reflection in the plane ``x_axis = 0`` (the coordinate ``axis`` negated), faces as they were —
+    what a modelling tool's mirror does without fixing the winding, so the faces' orientation is
+    reversed relative to the surface. A mirror that does fix it is :func:`mirror` then
+    :func:`flip_faces`."""
+    V, F = check_arrays(V, F)
+    if axis not in (0, 1, 2):
+        raise MeshmarkError(f"mirror axis must be 0, 1 or 2, not {axis!r}")
+    V2 = V.copy()
+    V2[:, axis] = -V2[:, axis]
+    return V2, F.copy()
+
+
+def flip_faces(V, F):
+    """Every face's orientation reversed (its corners in the opposite order), positions unchanged:
+    what exporters between handedness conventions and "flip normals" / "recalculate normals
+    inside" do."""
+    V, F = check_arrays(V, F)
+    return V.copy(), F[:, ::-1].copy()
+
+
 def reorder(V, F, *, seed=0, roll_corners=True, return_map=False):
     """Random re-ordering of the vertices and of the faces (the geometry is unchanged).
 

@@ -34,6 +34,10 @@ origin and range on a suspect mesh, blind, to a small fraction of a bin width. T
       bin could only be moved by sliding vertices tangentially — invisible to an area-weighted
       statistic, and wiped out by any re-meshing. From ``o`` the norms grow across the patch and a
       displacement along the surface normal changes them at a rate ``u·n ≥ cos 45°`` (h = 1).
+      The sign of ``n̂`` comes from the faces' winding, which a mirror or a flip of the faces'
+      orientation (a pipeline's export, "recalculate normals") reverses; so the extractor reads
+      every carrier at both signs and keeps the more marked-looking reading
+      (:func:`meshmark.detection.read_local`), and the embedder marks the winding's.
     * **range**: weighted tail means of the norms (continuous in the weights, unlike min/max).
     * **reach** (``Params.local_reach``, default 1): with reach > 1 the bins are read over
       ``B(c, reach·R)`` while the axis, origin and range still come from the pair's own ball
@@ -476,7 +480,7 @@ def global_carrier(geom: Geometry, range_quantiles=(0.02, 0.9)) -> Carrier:
 
 
 def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, depth: float = 1.0,
-                  range_quantiles=(0.02, 0.9), reach: float = 1.0) -> Carrier:
+                  range_quantiles=(0.02, 0.9), reach: float = 1.0, flip: bool = False) -> Carrier:
     """The carrier of the pair fixed point ``(c, p, R)`` (see the module docstring); ``p`` is its
     partner centre.
 
@@ -489,6 +493,8 @@ def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, d
     core's norms extrapolated to the middle of the reading ball's taper band. Measured before
     building it (docs/crop-carriers.md "Core-anchored carriers"): read with the uncut origin and
     range, carriers a crop cut to 11–45 % of their weight still read 21/21 – 49/49 bins right.
+    ``flip``: the axis reversed — the carrier as it reads when the faces' orientation is flipped
+    or the mesh mirrored (the origin on the other side of the surface).
     """
     c = np.asarray(c, dtype=np.float64)
     core_idx, core_tap = _tapered_ball(geom, c, R, taper_start)
@@ -502,7 +508,7 @@ def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, d
     # turned by up to 1e-2 rad under those ripples (measured on the bunny), moving o by R/100.
     n_sum = (core_tap[:, None] * geom.vector_area[core_idx]).sum(0)
     length = float(np.linalg.norm(n_sum))
-    axis = n_sum / length if length > 0 else np.zeros(3)
+    axis = (-1.0 if flip else 1.0) * n_sum / length if length > 0 else np.zeros(3)
     origin = c - depth * reach * R * axis
     lo, hi = range_quantiles
     if idx.size == 0:

@@ -60,11 +60,20 @@ def search_for(band: tuple[float, float], reaches=(1.0,)) -> LocalSearch:
 
 @dataclass(frozen=True)
 class LocalReading:
-    """One carrier found on a suspect mesh and what its bins say (bin order, key not undone)."""
+    """One carrier found on a suspect mesh and what its bins say (bin order, key not undone).
+    ``mirrored``: read with its axis against the faces' winding (see :func:`read_local`)."""
 
     spec: CarrierSpec
     n_vertices: int
     reading: BinReading
+    mirrored: bool = False
+
+
+def reading_energy(r: BinReading) -> float:
+    """How marked a reading looks: ``Σ_n min(|margin_n|, 1)`` over its bins (erasures count 0).
+    A function of the margins' magnitudes only — not of their signs, which the key masks — so
+    choosing among readings by it leaves the null distribution of the chosen one exact."""
+    return float(np.minimum(np.abs(r.margin), 1.0).sum())
 
 
 def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
@@ -79,22 +88,38 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
     correlation in the false-positive correction. Measured on a 10k-vertex bumpy sphere: 1534
     fixed points, of which 850 can hold 32 bits. ``geom``: the analysis-surface geometry of V, if
     the caller has it; ``progress(stage)`` hears the search's radii, counted.
+
+    Each carrier is read at both signs of its axis (:func:`local_carriers`) and the reading of
+    higher :func:`reading_energy` kept — one reading per carrier in the false-positive correction.
+    The axis's sign comes from the faces' winding, which mirroring the mesh or flipping its faces
+    (many exporters and "recalculate normals" do) reverses: read at one sign only, such a copy lost
+    every local carrier (bunny_12942v, default method: 5 of 5; the global carrier, whose origin is
+    the centroid, read 1.00).
     """
     if geom is None:
         geom = geometry(analysis_surface(V, F, smoothing), F)
     out = []
-    for spec, car in local_carriers(geom, search, range_quantiles=range_quantiles,
-                                    min_capacity=min_capacity, progress=progress):
-        r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
-                         strength=strength)
-        out.append(LocalReading(spec, int(car.vertices.size), r))
+    for spec, cars in local_carriers(geom, search, range_quantiles=range_quantiles,
+                                     min_capacity=min_capacity, progress=progress):
+        best = None
+        for car in cars:
+            r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
+                             strength=strength)
+            energy = reading_energy(r)
+            if best is None or energy > best[0]:   # ties keep the winding's sign
+                best = (energy, car, r)
+        _, car, r = best
+        out.append(LocalReading(spec, int(car.vertices.size), r, mirrored=car is not cars[0]))
     return out
 
 
 def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02, 0.9),
-                   min_capacity: float = 0.0, progress=None) -> list[tuple[CarrierSpec, Carrier]]:
+                   min_capacity: float = 0.0, progress=None
+                   ) -> list[tuple[CarrierSpec, tuple[Carrier, ...]]]:
     """Every local carrier the blind search finds on ``geom`` that can be read: a norm range of
-    positive width and at least ``min_capacity`` effective vertices (see :func:`read_local`)."""
+    positive width and at least ``min_capacity`` effective vertices (see :func:`read_local`).
+    Each comes at both signs of its axis — the faces' winding's first, then the mirrored one
+    (``local_carrier(flip=True)``) — those of the two that can be read."""
     c, p, R = find_pairs(geom, search, min_vertices=min_capacity, progress=progress)
     out = []
     for reach, take in search.readings(R, geom.diagonal):
@@ -105,11 +130,15 @@ def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02
             cap, _ = ball_capacities(geom, c[take], reach * R[take], taper_start=search.taper_start)
             take = take[cap >= min_capacity * (1.0 - 1e-6)]
         for i in take:
-            car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
-                                reach=reach, range_quantiles=range_quantiles)
-            lo, hi = car.rho_range
-            if car.vertices.size >= 2 and hi > lo and car.capacity >= min_capacity:
-                out.append((CarrierSpec(c[i], p[i], float(R[i]), reach), car))
+            cars = []
+            for flip in (False, True):
+                car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
+                                    reach=reach, range_quantiles=range_quantiles, flip=flip)
+                lo, hi = car.rho_range
+                if car.vertices.size >= 2 and hi > lo and car.capacity >= min_capacity:
+                    cars.append(car)
+            if cars:
+                out.append((CarrierSpec(c[i], p[i], float(R[i]), reach), tuple(cars)))
     return out
 
 

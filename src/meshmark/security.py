@@ -40,10 +40,12 @@ def _carriers(V, F, params: Params):
                 out.append((reg.vertices, reg.weights, reg.centre, reg.rho_range, None))
     else:
         geom = geometry(analysis_surface(V, F, params.local_smoothing), F)
-        for _, car in local_carriers(geom, search_for(params.local_band, params.reaches),
-                                     range_quantiles=params.range_quantiles,
-                                     min_capacity=params.min_capacity):
-            out.append((car.vertices, car.weights, car.origin, car.rho_range, car.taper))
+        # both signs of each axis, as the detector reads them
+        for _, cars in local_carriers(geom, search_for(params.local_band, params.reaches),
+                                      range_quantiles=params.range_quantiles,
+                                      min_capacity=params.min_capacity):
+            out += [(car.vertices, car.weights, car.origin, car.rho_range, car.taper)
+                    for car in cars]
     return out
 
 

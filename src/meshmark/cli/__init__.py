@@ -158,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep one geodesic ball holding P %% of the area")
     g.add_argument("--rst", action="store_true", help="random rotation, translation and scale")
     g.add_argument("--reorder", action="store_true", help="random vertex and face order")
+    g.add_argument("--mirror", choices=["x", "y", "z"],
+                   help="reflect in the plane normal to this axis (faces kept: winding reversed)")
+    g.add_argument("--flip-faces", action="store_true",
+                   help="reverse every face's orientation (positions unchanged)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--noise-dist", choices=["uniform", "gaussian"], default="uniform",
                    help="noise distribution (default uniform, the benchmark's)")

@@ -9,6 +9,8 @@ from meshmark.errors import MeshmarkError
 
 
 def _cmd_attack(args) -> int:
+    import numpy as np
+
     from meshmark import attacks
     from meshmark.mesh import load_mesh, mesh_from_arrays, save_mesh
 
@@ -55,11 +57,19 @@ def _cmd_attack(args) -> int:
             raise MeshmarkError(f"--crop-ball takes a percentage in (0, 100), got {args.crop_ball:g}")
         V2, F2, vmap = attacks.crop_ball(V, F, percent(args.crop_ball, "--crop-ball"), seed=seed,
                                          return_map=True)
+    elif args.mirror is not None:
+        name = f"mirror in the plane {args.mirror} = 0 (faces kept)"
+        V2, F2 = attacks.mirror(V, F, axis="xyz".index(args.mirror))
+    elif args.flip_faces:
+        name = "flip every face's orientation"
+        V2, F2 = attacks.flip_faces(V, F)
+        vmap = np.arange(len(V))  # the vertices as they were: their attributes carried along
     else:  # args.reorder (the group is required)
         name = "reorder vertices and faces"
         V2, F2, vmap = attacks.reorder(V, F, seed=seed, return_map=True)
 
-    if args.noise is not None or args.smooth is not None or args.quantize is not None or args.rst:
+    if (args.noise is not None or args.smooth is not None or args.quantize is not None or args.rst
+            or args.mirror is not None):
         out = mesh.with_vertices(V2)  # only positions moved: keep the file's attributes/structure
     else:
         attrs = ({k: a[vmap] for k, a in mesh.vertex_attributes.items()} if vmap is not None
