@@ -71,7 +71,7 @@ def test_marked_mesh_is_detected_and_every_reported_carrier_is_found(marked, ext
     diag = report.bbox_diagonal
     for rep in report.regions:
         # the same pair may be read at several reaches: the reported one is read at its own
-        same = [r for r in ext.regions if r.reach == rep.reach
+        same = [r for r in ext.regions if r.reach == rep.reach and not r.mirrored
                 and np.linalg.norm(np.subtract(r.centre, rep.centre)) < 1e-6 * diag]
         assert len(same) == 1
         read = ~same[0].erased
@@ -120,23 +120,26 @@ def test_detected_after_rotation_scaling_translation(marked):
 @pytest.mark.parametrize("change", ["flip the faces", "mirror", "mirror and flip"])
 def test_local_carriers_read_whatever_the_faces_orientation(marked, change):
     # a carrier's axis takes its sign from the faces' winding: flipping the faces (exporters,
-    # "recalculate normals") or mirroring the mesh reverses it, and the extractor reads both signs
+    # "recalculate normals") or mirroring the mesh reverses it; the extractor reads both signs
     V, F, W, bits, report = marked
-    W2 = W * np.array([-1.0, 1.0, 1.0]) if "mirror" in change else W
+    flip_x = np.array([-1.0, 1.0, 1.0])
+    W2 = W * flip_x if "mirror" in change else W
     F2 = F[:, ::-1] if "flip" in change else F
     found = read_local(W2, F2, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1)
+    # each pair read twice, once at each sign
+    assert sum(f.mirrored for f in found) >= 0.9 * sum(not f.mirrored for f in found)
     det = detect_from(local_extraction(found, KEY, PARAMS), bits, PARAMS)
     assert det.detected
-    centres = [np.array(r.centre) * (np.array([-1.0, 1.0, 1.0]) if "mirror" in change else 1.0)
-               for r in report.regions]
     tol = 1e-6 * np.linalg.norm(np.ptp(W, axis=0))
-    for c in centres:   # every reported carrier found, read right, at the sign the change implies
-        j = next(j for j, f in enumerate(found) if np.linalg.norm(f.spec.centre - c) < tol)
-        assert found[j].mirrored == (change != "mirror and flip")
+    turned = change != "mirror and flip"   # a mirror that fixes the winding keeps the sign
+    for rep in report.regions:   # every reported carrier read right at the sign the change implies
+        c = np.array(rep.centre) * (flip_x if "mirror" in change else 1.0)
+        j = next(j for j, f in enumerate(found)
+                 if f.mirrored == turned and np.linalg.norm(f.spec.centre - c) < tol)
         assert det.regions[j].detected and det.regions[j].correlation == pytest.approx(1.0)
+        assert det.regions[j].mirrored == turned
     # unmarked: still not detected, reading both signs
-    assert not detect_arrays(V * np.array([-1.0, 1.0, 1.0]), F, bits, key=KEY,
-                             params=PARAMS).detected
+    assert not detect_arrays(V * flip_x, F, bits, key=KEY, params=PARAMS).detected
 
 
 def test_both_signs_of_the_axis_are_carriers_mirrored():
@@ -250,6 +253,24 @@ def test_a_keyed_decision_adds_the_margin_test_and_an_unkeyed_one_does_not():
     r = keyed.regions[0]
     assert keyed.detected and r.p_value == 2 * min(r.p_correlation, r.p_margin)
     assert r.p_correlation == plain.regions[0].p_correlation
+
+
+def test_a_carrier_read_at_both_signs_is_one_place():
+    # read_local reads each pair at both signs of its axis: where both read the mark (a flat
+    # patch, whose norms are the same from either side), they are one place on the mesh
+    params = Params(method="local", n_bits=64)
+    bits = np.random.default_rng(4).integers(0, 2, 64)
+    m = np.where(bits == 1, 1.0, -1.0)
+    one = dict(seed_vertex=-1, n_vertices=900, bits=bits.astype(np.int8),
+               erased=np.zeros(64, bool), margin=m, kind="local", radius=0.2, reach=1.0)
+    regions = (RegionBits(id=0, centre=(0.0, 0.0, 1.0), **one),
+               RegionBits(id=1, centre=(0.0, 0.0, 1.0), mirrored=True, **one),
+               RegionBits(id=2, centre=(0.0, 1.0, 0.0), **one))
+    ext = Extraction(method="local", n_bits=64, regions=regions, consensus=bits.astype(np.int8),
+                     consensus_erased=np.zeros(64, bool), keyed=True)
+    det = detect_from(ext, bits, params)
+    assert all(r.detected for r in det.regions) and det.regions[1].mirrored
+    assert det.n_detected_regions == 2
 
 
 def test_the_global_carrier_and_each_reach_share_the_budget_equally():

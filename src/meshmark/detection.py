@@ -69,13 +69,6 @@ class LocalReading:
     mirrored: bool = False
 
 
-def reading_energy(r: BinReading) -> float:
-    """How marked a reading looks: ``Σ_n min(|margin_n|, 1)`` over its bins (erasures count 0).
-    A function of the margins' magnitudes only — not of their signs, which the key masks — so
-    choosing among readings by it leaves the null distribution of the chosen one exact."""
-    return float(np.minimum(np.abs(r.margin), 1.0).sum())
-
-
 def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
                variant: str = "mean", strength: float = 0.1, range_quantiles=(0.02, 0.9),
                smoothing: float = 1.0, min_capacity: float = 0.0,
@@ -89,37 +82,36 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
     fixed points, of which 850 can hold 32 bits. ``geom``: the analysis-surface geometry of V, if
     the caller has it; ``progress(stage)`` hears the search's radii, counted.
 
-    Each carrier is read at both signs of its axis (:func:`local_carriers`) and the reading of
-    higher :func:`reading_energy` kept — one reading per carrier in the false-positive correction.
-    The axis's sign comes from the faces' winding, which mirroring the mesh or flipping its faces
-    (many exporters and "recalculate normals" do) reverses: read at one sign only, such a copy lost
-    every local carrier (bunny_12942v, default method: 5 of 5; the global carrier, whose origin is
-    the centroid, read 1.00).
+    Each carrier is read at both signs of its axis (:func:`local_carriers`; ``mirrored`` marks the
+    second), and both readings enter the false-positive correction. The axis's sign comes from the
+    faces' winding, which mirroring the mesh or flipping its faces (many exporters and "recalculate
+    normals" do) reverses: read at one sign only, such a copy lost every local carrier (the seven
+    crop-benchmark meshes, default method; the global carrier, whose origin is the centroid, read
+    1.00). Keeping only the reading of higher mark energy (a statistic of the margins' sizes, which
+    would keep the null exact without the second reading's cost) picked the wrong sign for carriers
+    a crop had damaged — on casting their energies differ by 2–4 of ~30 either way — and lost two
+    crops of the crop benchmark. Both readings cost ~0.02 of correlation in the threshold (64 bits,
+    36 → 72 readings: τ 0.673 → 0.693).
     """
     if geom is None:
         geom = geometry(analysis_surface(V, F, smoothing), F)
     out = []
     for spec, cars in local_carriers(geom, search, range_quantiles=range_quantiles,
                                      min_capacity=min_capacity, progress=progress):
-        best = None
-        for car in cars:
+        for car, mirrored in cars:
             r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
                              strength=strength)
-            energy = reading_energy(r)
-            if best is None or energy > best[0]:   # ties keep the winding's sign
-                best = (energy, car, r)
-        _, car, r = best
-        out.append(LocalReading(spec, int(car.vertices.size), r, mirrored=car is not cars[0]))
+            out.append(LocalReading(spec, int(car.vertices.size), r, mirrored=mirrored))
     return out
 
 
 def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02, 0.9),
                    min_capacity: float = 0.0, progress=None
-                   ) -> list[tuple[CarrierSpec, tuple[Carrier, ...]]]:
+                   ) -> list[tuple[CarrierSpec, tuple[tuple[Carrier, bool], ...]]]:
     """Every local carrier the blind search finds on ``geom`` that can be read: a norm range of
     positive width and at least ``min_capacity`` effective vertices (see :func:`read_local`).
-    Each comes at both signs of its axis — the faces' winding's first, then the mirrored one
-    (``local_carrier(flip=True)``) — those of the two that can be read."""
+    Each comes at both signs of its axis, as ``(carrier, mirrored)``: the faces' winding's first,
+    then the mirrored one (``local_carrier(flip=True)``) — those of the two that can be read."""
     c, p, R = find_pairs(geom, search, min_vertices=min_capacity, progress=progress)
     out = []
     for reach, take in search.readings(R, geom.diagonal):
@@ -136,7 +128,7 @@ def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02
                                     reach=reach, range_quantiles=range_quantiles, flip=flip)
                 lo, hi = car.rho_range
                 if car.vertices.size >= 2 and hi > lo and car.capacity >= min_capacity:
-                    cars.append(car)
+                    cars.append((car, flip))
             if cars:
                 out.append((CarrierSpec(c[i], p[i], float(R[i]), reach), tuple(cars)))
     return out
@@ -180,6 +172,7 @@ class RegionBits:
     centre: tuple | None = None
     radius: float | None = None
     reach: float | None = None  # a local carrier's reading reach (× its pair radius)
+    mirrored: bool = False      # a local carrier read with its axis against the faces' winding
 
     @property
     def erasures(self) -> int:
@@ -231,6 +224,7 @@ class RegionDetection:
     p_correlation: float = 1.0    # the tail of eq. 15's correlation alone
     p_margin: float | None = None  # the tail of the margin test alone (keyed extractions)
     reach: float | None = None
+    mirrored: bool = False        # a local carrier read against the faces' winding (read_local)
     # p_value corrected for every reading (its group's share of the budget, budget_groups):
     # the reading is detected when this is at most the false-positive rate
     p_corrected: float = 1.0
@@ -324,7 +318,7 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
             erasures=r.erasures, correlation=c, p_value=p,
             detected=adjusted <= params.false_positive_rate, partition=r.partition,
             kind=r.kind, centre=r.centre, radius=r.radius, p_correlation=p_corr,
-            p_margin=p_margin, reach=r.reach, p_corrected=adjusted,
+            p_margin=p_margin, reach=r.reach, mirrored=r.mirrored, p_corrected=adjusted,
             level=levels[labels[i]],
         ))
     n1 = int(bits.sum())
@@ -334,8 +328,9 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
     tau = threshold(n1, params.n_bits - n1, n_best, params.false_positive_rate / n_groups)
     max_corr = out[best].correlation if best is not None else 0.0
     # Regions of different partitions can share a seed (the same place on the mesh): count places.
-    # Local carriers have no seed: each detected one is a place of its own.
-    n_det = len({r.seed_vertex if r.kind != "local" else ("local", r.id)
+    # Local carriers have no seed: each detected one is a place of its own, once whichever sign of
+    # its axis reads it (read_local reads both).
+    n_det = len({r.seed_vertex if r.kind != "local" else ("local", r.centre, r.radius, r.reach)
                  for r in out if r.detected})
     consensus = extraction.consensus.copy()
     hits = [r for r, d in zip(extraction.regions, out, strict=True) if d.detected]
@@ -367,7 +362,7 @@ def local_extraction(found, key, params: Params) -> Extraction:
             out.append(RegionBits(
                 id=i, seed_vertex=-1, n_vertices=f.n_vertices, bits=bits[i], erased=erased[i],
                 margin=margin[i], kind="local", centre=tuple(map(float, f.spec.centre)),
-                radius=float(f.spec.radius), reach=float(f.spec.reach)))
+                radius=float(f.spec.radius), reach=float(f.spec.reach), mirrored=f.mirrored))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
                       keyed=key is not None, **_consensus(out, params.n_bits))
 

@@ -109,11 +109,12 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
     # what a carrier must be detected among: the extractor reads every pair at every reach whose
     # radii hold it and whose reading ball can hold the payload (counted here by vertices, not
     # effective ones: about twice the readings, measured on casting and bunny); each reach's
-    # readings share 1/groups of the budget (detection.budget_groups; the global carrier is one)
+    # readings share 1/groups of the budget (detection.budget_groups; the global carrier is one);
+    # each pair is read at both signs of its axis (detection.read_local)
     n_groups = len(params.reaches) + (params.method == "joint")
     floors = {reach: readable_floor(
-        n_groups * int((ball_capacities(geom, c[take], reach * R[take])[1]
-                        >= params.min_capacity).sum()),
+        2 * n_groups * int((ball_capacities(geom, c[take], reach * R[take])[1]
+                            >= params.min_capacity).sum()),
         params.n_bits, params.false_positive_rate)
         for reach, take in search.readings(R, geom.diagonal)}
     specs: list[CarrierSpec] = []
@@ -211,7 +212,9 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         offset = 0 if glob is None else len(glob.regions)
         tol = 1e-6 * geom.diagonal
         for spec in res.specs:
-            j = next((j for j, f in enumerate(found) if same_carrier(f.spec, spec, tol)), None)
+            # the embedder marks the winding's sign (the extractor reads both)
+            j = next((j for j, f in enumerate(found)
+                      if not f.mirrored and same_carrier(f.spec, spec, tol)), None)
             if j is None:
                 continue  # the blind search does not find it: not reported
             r = found[j].reading

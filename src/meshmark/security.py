@@ -45,7 +45,7 @@ def _carriers(V, F, params: Params):
                                       range_quantiles=params.range_quantiles,
                                       min_capacity=params.min_capacity):
             out += [(car.vertices, car.weights, car.origin, car.rho_range, car.taper)
-                    for car in cars]
+                    for car, _ in cars]
     return out
 
 
