@@ -36,7 +36,7 @@ origin and range on a suspect mesh, blind, to a small fraction of a bin width. T
       displacement along the surface normal changes them at a rate ``u·n ≥ cos 45°`` (h = 1).
       The sign of ``n̂`` comes from the faces' winding, which a mirror or a flip of the faces'
       orientation (a pipeline's export, "recalculate normals") reverses; so the extractor reads
-      every carrier at both signs and keeps the more marked-looking reading
+      every carrier at both signs, both counted in the false-positive correction
       (:func:`meshmark.detection.read_local`), and the embedder marks the winding's.
     * **range**: weighted tail means of the norms (continuous in the weights, unlike min/max).
     * **reach** (``Params.local_reach``, default 1): with reach > 1 the bins are read over

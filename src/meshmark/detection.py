@@ -10,12 +10,13 @@ The reading of local carriers (method ``local``):
 The extractor does not know where the embedder put its carriers, nor at what scale: it enumerates
 every converged pair fixed point ``(c, c', R)`` the search of :func:`meshmark.search.find_pairs`
 finds over a band of radii relative to the suspect's own diagonal, builds each carrier
-(:func:`meshmark.carriers.local_carrier`) and reads its bins (eq. 13). A crop that leaves a carrier's
+(:func:`meshmark.carriers.local_carrier`) and reads its bins (eq. 13) — at both signs of its axis,
+which a mirror or flipped faces reverse (:func:`read_local`). A crop that leaves a carrier's
 two balls whole leaves it exactly as embedded, so it is among them. Every reading enters the
 false-positive correction of the decision (:func:`detect_from`): a suspect with two thousand fixed
 points would need a correlation of about 0.77 (88 % of 64 bits) in one carrier at a familywise rate
-of 10⁻⁶; reading only carriers that can hold the payload keeps it to tens (threshold ≈ 0.66, 0.69
-at the local carriers' half of the budget).
+of 10⁻⁶; reading only carriers that can hold the payload keeps it to tens (threshold ≈ 0.67–0.70
+at the local carriers' half of the budget, both signs read).
 """
 
 from __future__ import annotations
