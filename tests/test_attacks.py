@@ -58,6 +58,7 @@ ALL_ATTACKS = [
     ("reorder", lambda V, F, s: attacks.reorder(V, F, seed=s)),
     ("mirror", lambda V, F, s: attacks.mirror(V, F, axis=s % 3)),
     ("flip_faces", lambda V, F, s: attacks.flip_faces(V, F)),
+    ("stretch", lambda V, F, s: attacks.stretch(V, F, 2.0, axis=s % 3)),
 ]
 
 
@@ -367,6 +368,18 @@ def test_mirror_reflects_and_reverses_the_winding(sphere, axis):
     assert trimesh.Trimesh(V3, F3, process=False).volume == pytest.approx(vol)
     with pytest.raises(MeshmarkError):
         attacks.mirror(V, F, axis=3)
+
+
+def test_stretch_scales_one_axis_about_the_box_centre(sphere):
+    V, F = sphere
+    V2, F2 = attacks.stretch(V + [3.0, 0.0, 0.0], F, 5.0, axis=0)
+    np.testing.assert_allclose(np.ptp(V2, axis=0), np.ptp(V, axis=0) * [1.05, 1.0, 1.0])
+    mid = lambda X: 0.5 * (X.min(0) + X.max(0))  # noqa: E731
+    np.testing.assert_allclose(mid(V2), mid(V + [3.0, 0.0, 0.0]), atol=1e-12)
+    np.testing.assert_array_equal(F2, F)
+    for bad in (-100.0, float("nan")):
+        with pytest.raises(MeshmarkError):
+            attacks.stretch(V, F, bad)
 
 
 def test_flip_faces_reverses_each_face_and_nothing_else(sphere):

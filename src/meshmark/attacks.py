@@ -399,6 +399,22 @@ def crop_ball(V, F, fraction_kept, *, center=None, seed=0, return_map=False):
     return (V2, F2, vmap) if return_map else (V2, F2)
 
 
+def stretch(V, F, percent, *, axis=0):
+    """Non-uniform scaling: the coordinate ``axis`` multiplied by ``1 + percent/100`` about the
+    bounding box's centre, the others unchanged (an affine map no similarity undoes; vertex norms,
+    which Cho's histogram reads, change by up to ``percent`` %)."""
+    V, F = check_arrays(V, F)
+    if axis not in (0, 1, 2):
+        raise MeshmarkError(f"stretch axis must be 0, 1 or 2, not {axis!r}")
+    p = float(percent)
+    if not np.isfinite(p) or p <= -100.0:
+        raise MeshmarkError(f"stretch must be a finite percentage above -100, not {percent!r}")
+    V2 = V.copy()
+    mid = 0.5 * (V[:, axis].min() + V[:, axis].max())
+    V2[:, axis] = mid + (1.0 + p / 100.0) * (V[:, axis] - mid)
+    return V2, F.copy()
+
+
 def mirror(V, F, *, axis=0):
     """Reflection in the plane ``x_axis = 0`` (the coordinate ``axis`` negated), faces as they were —
     what a modelling tool's mirror does without fixing the winding, so the faces' orientation is

@@ -162,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reflect in the plane normal to this axis (faces kept: winding reversed)")
     g.add_argument("--flip-faces", action="store_true",
                    help="reverse every face's orientation (positions unchanged)")
+    g.add_argument("--stretch", type=float, metavar="P",
+                   help="scale x by 1 + P/100, y and z unchanged (non-uniform scaling)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--noise-dist", choices=["uniform", "gaussian"], default="uniform",
                    help="noise distribution (default uniform, the benchmark's)")

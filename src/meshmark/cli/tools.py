@@ -60,6 +60,9 @@ def _cmd_attack(args) -> int:
     elif args.mirror is not None:
         name = f"mirror in the plane {args.mirror} = 0 (faces kept)"
         V2, F2 = attacks.mirror(V, F, axis="xyz".index(args.mirror))
+    elif args.stretch is not None:
+        name = f"stretch x by {args.stretch:g} %"
+        V2, F2 = attacks.stretch(V, F, args.stretch)
     elif args.flip_faces:
         name = "flip every face's orientation"
         V2, F2 = attacks.flip_faces(V, F)
@@ -69,7 +72,7 @@ def _cmd_attack(args) -> int:
         V2, F2, vmap = attacks.reorder(V, F, seed=seed, return_map=True)
 
     if (args.noise is not None or args.smooth is not None or args.quantize is not None or args.rst
-            or args.mirror is not None):
+            or args.mirror is not None or args.stretch is not None):
         out = mesh.with_vertices(V2)  # only positions moved: keep the file's attributes/structure
     else:
         attrs = ({k: a[vmap] for k, a in mesh.vertex_attributes.items()} if vmap is not None
