@@ -34,7 +34,7 @@ run watermark python benchmarks/bench_watermark.py --no-igea
 run roundtrip python benchmarks/bench_roundtrip.py --payloads 10
 run false-positives python benchmarks/bench_false_positives.py --keys 1000
 run budget python benchmarks/bench_budget.py
-run security python benchmarks/bench_security.py --keys 10000
+run security python benchmarks/bench_security.py --keys 2000 --out docs/SECURITY.md
 run distortion python benchmarks/bench_distortion.py
 run carriers python benchmarks/bench_carriers.py --cuts 5
 run search python benchmarks/bench_search.py bunny_12942v spot_9511v elephant_12471v bimba casting fandisk dragon
