@@ -584,3 +584,38 @@ def test_fuzz_loaders_raise_only_meshmark_error(fuzz_dir, name, edits, cut):
     out = fuzz_dir / ("out_" + name)
     save_mesh(m.with_vertices(m.vertices), out)
     assert load_mesh(out).vertices.shape == m.vertices.shape
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 60).flatmap(lambda n: st.tuples(
+    st.just(n), st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1)), max_size=3 * n))))
+def test_components_match_scipy(graph):
+    # mesh._components is a numpy union-find (importing scipy's graph module was half of
+    # `meshmark info`): the same count and the same labels as scipy's connected_components
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from meshmark.mesh import _components
+
+    n, edges = graph
+    a = np.array([e[0] for e in edges], dtype=np.int64)
+    b = np.array([e[1] for e in edges], dtype=np.int64)
+    want = connected_components(coo_matrix((np.ones(a.size, np.int8), (a, b)), shape=(n, n)),
+                                directed=False)
+    count, labels = _components(n, a, b)
+    assert count == want[0]
+    np.testing.assert_array_equal(labels, want[1])
+
+
+def test_info_does_not_import_scipy(tmp_path):
+    # `meshmark info` should start fast (issue 9): nothing on its path needs scipy
+    V, F = trimesh.creation.icosphere(subdivisions=2).vertices, trimesh.creation.icosphere(
+        subdivisions=2).faces
+    path = tmp_path / "s.ply"
+    save_mesh(mesh_from_arrays(V, F), path)
+    code = ("import sys; from meshmark.cli import main; main(['info', sys.argv[1], '--json']); "
+            "print('SCIPY' if any(m.startswith('scipy') for m in sys.modules) else 'NOSCIPY', "
+            "file=sys.stderr)")
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stderr.strip().endswith("NOSCIPY"), out.stderr

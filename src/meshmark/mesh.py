@@ -145,11 +145,31 @@ def surface_diagonal(V, F, *, area=None, labels=None) -> float:
 
 
 def _components(n: int, a: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    """Connected components of the undirected graph on ``n`` nodes with edges ``(a[i], b[i])``:
+    ``(count, label per node)``, labels numbered in order of each component's smallest node (as
+    scipy.sparse.csgraph.connected_components numbers them; a test compares the two).
 
-    g = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n, n))
-    return connected_components(g, directed=False)
+    Union–find in whole-array steps: every edge between two trees hooks the larger root under the
+    smaller, then pointer jumping makes every node point at its root, until no edge joins two trees;
+    the root is then each component's smallest node. In numpy because importing scipy.sparse's
+    graph module took half of ``meshmark info`` (0.47 of ~1.0 s on bunny, issue 9)."""
+    parent = np.arange(n, dtype=np.int64)
+    a = np.asarray(a, dtype=np.int64).ravel()
+    b = np.asarray(b, dtype=np.int64).ravel()
+    while a.size:
+        ra, rb = parent[a], parent[b]
+        join = ra != rb
+        if not join.any():
+            break
+        a, b, ra, rb = a[join], b[join], ra[join], rb[join]  # edges inside a tree stay inside
+        np.minimum.at(parent, np.maximum(ra, rb), np.minimum(ra, rb))
+        while True:
+            jumped = parent[parent]
+            if np.array_equal(jumped, parent):
+                break
+            parent = jumped
+    roots, labels = np.unique(parent, return_inverse=True)
+    return int(roots.size), labels.reshape(-1)
 
 
 def check_mesh(V, F) -> MeshReport:
