@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
+from bench_crop import DEFAULT, mesh_path
 
 from meshmark import attacks
 from meshmark.mesh import load_mesh
@@ -23,8 +23,6 @@ from meshmark.params import Params
 from meshmark.payload import parse_hex
 from meshmark.watermark import detect_arrays, embed_arrays
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
-MESHES = ["bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "casting", "fandisk", "dragon"]
 PAYLOAD, KEY = "9f3a5c7e12b4d608", "bench-key"
 SHEAR = np.array([[1.0, 0.05, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 
@@ -37,7 +35,7 @@ def _cell(det) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("meshes", nargs="*", default=MESHES)
+    ap.add_argument("meshes", nargs="*", default=list(DEFAULT))
     args = ap.parse_args()
     params = Params()
     bits = parse_hex(PAYLOAD, params.n_bits)
@@ -46,7 +44,7 @@ def main() -> None:
           f"{'stretch 5 %':>12} {'shear 5 %':>12} {'s':>5}")
     for name in args.meshes:
         t = time.perf_counter()
-        mesh = load_mesh(SHARED / f"{name}.ply")
+        mesh = load_mesh(mesh_path(name))
         W, F = embed_arrays(mesh.vertices, mesh.faces, bits, key=KEY, params=params)[0], mesh.faces
         copies = [(W, F), *(attacks.stretch(W, F, p) for p in (1.0, 2.0, 5.0)), (W @ SHEAR.T, F)]
         cells = [_cell(detect_arrays(X, G, bits, key=KEY, params=params)) for X, G in copies]

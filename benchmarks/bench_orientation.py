@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
+
+from bench_crop import DEFAULT, mesh_path
 
 from meshmark import attacks
 from meshmark.mesh import load_mesh
@@ -27,8 +28,6 @@ from meshmark.params import Params
 from meshmark.payload import parse_hex
 from meshmark.watermark import detect_arrays, embed_arrays
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
-MESHES = ["bunny_12942v", "spot_9511v", "elephant_12471v", "bimba", "casting", "fandisk", "dragon"]
 PAYLOAD, KEY = "9f3a5c7e12b4d608", "bench-key"
 
 
@@ -41,7 +40,7 @@ def _summary(det) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("meshes", nargs="*", default=MESHES)
+    ap.add_argument("meshes", nargs="*", default=list(DEFAULT))
     ap.add_argument("--cuts", type=int, default=5)
     args = ap.parse_args()
     params = Params()
@@ -52,7 +51,7 @@ def main() -> None:
           f"{'cut':>4} {'cut+mirror':>10} {'unmarked cut+mirror':>19} {'s':>5}")
     for name in args.meshes:
         t = time.perf_counter()
-        mesh = load_mesh(SHARED / f"{name}.ply")
+        mesh = load_mesh(mesh_path(name))
         V, F = mesh.vertices, mesh.faces
         W, _ = embed_arrays(V, F, bits, key=KEY, params=params)
         cells = []

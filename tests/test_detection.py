@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from shapes import bumpy
 
 from meshmark import attacks
-from meshmark.carriers import ball, local_carrier
+from meshmark.carriers import ball, local_carrier, local_carrier_signs
 from meshmark.detection import Extraction, RegionBits, read_local, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params
@@ -155,6 +155,15 @@ def test_both_signs_of_the_axis_are_carriers_mirrored():
     flipped = local_carrier(g, c, p, R, flip=True)
     np.testing.assert_allclose(flipped.axis, -car.axis)
     assert np.dot(flipped.origin - c, car.axis) > 0 > np.dot(car.origin - c, car.axis)
+    # both signs at once (what the extractor reads): the same two carriers
+    for reach in (1.0, 2.0):
+        one = (local_carrier(g, c, p, R / reach, reach=reach),
+               local_carrier(g, c, p, R / reach, reach=reach, flip=True))
+        for a, b in zip(local_carrier_signs(g, c, p, R / reach, reach=reach), one, strict=True):
+            np.testing.assert_array_equal(a.vertices, b.vertices)
+            np.testing.assert_array_equal(a.weights, b.weights)
+            np.testing.assert_array_equal(a.origin, b.origin)
+            assert a.rho_range == b.rho_range
 
 
 def test_detected_after_a_crop_that_keeps_one_carrier_whole(marked):

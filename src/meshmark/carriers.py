@@ -496,6 +496,22 @@ def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, d
     ``flip``: the axis reversed — the carrier as it reads when the faces' orientation is flipped
     or the mesh mirrored (the origin on the other side of the surface).
     """
+    return _local_carriers(geom, c, p, R, taper_start, depth, range_quantiles, reach,
+                           (-1.0 if flip else 1.0,))[0]
+
+
+def local_carrier_signs(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7,
+                        depth: float = 1.0, range_quantiles=(0.02, 0.9), reach: float = 1.0
+                        ) -> tuple[Carrier, Carrier]:
+    """:func:`local_carrier` at both signs of its axis, ``(the winding's, flipped)`` — what the
+    extractor reads (:func:`meshmark.detection.local_carriers`); the balls and the axis are found
+    once for both (the ball query is over a third of a carrier's cost, measured on igea)."""
+    return _local_carriers(geom, c, p, R, taper_start, depth, range_quantiles, reach, (1.0, -1.0))
+
+
+def _local_carriers(geom: Geometry, c, p, R: float, taper_start: float, depth: float,
+                    range_quantiles, reach: float, signs) -> tuple[Carrier, ...]:
+    """The carriers of :func:`local_carrier`, one per sign of the axis in ``signs``."""
     c = np.asarray(c, dtype=np.float64)
     core_idx, core_tap = _tapered_ball(geom, c, R, taper_start)
     idx, tap = ((core_idx, core_tap) if reach == 1.0
@@ -503,24 +519,31 @@ def local_carrier(geom: Geometry, c, p, R: float, *, taper_start: float = 0.7, d
     a = geom.area[idx]
     w = a * tap
     mean = w.mean() if w.size else 1.0
+    weights = w / mean if w.size else w
+    movable = tap >= 1.0
+    partner = np.asarray(p, dtype=np.float64)
     # the taper-weighted sum of vector areas: over the untapered core it is a boundary integral
     # (½∮ x × dx), blind to the ripples an embedding adds inside; a sum of unit vertex normals
     # turned by up to 1e-2 rad under those ripples (measured on the bunny), moving o by R/100.
     n_sum = (core_tap[:, None] * geom.vector_area[core_idx]).sum(0)
     length = float(np.linalg.norm(n_sum))
-    axis = (-1.0 if flip else 1.0) * n_sum / length if length > 0 else np.zeros(3)
-    origin = c - depth * reach * R * axis
     lo, hi = range_quantiles
-    if idx.size == 0:
-        rr = (0.0, 0.0)
-    elif reach == 1.0:
-        rho = np.linalg.norm(geom.V[idx] - origin, axis=1)
-        rr = (tail_mean(rho, w, lo, False), tail_mean(rho, w, 1.0 - hi, True))
-    else:
-        rr = _core_range(geom, core_idx, core_tap, c, origin, lo, 0.5 * (1.0 + taper_start) * reach * R)
-    return Carrier(kind="local", vertices=idx, weights=w / mean if w.size else w,
-                   movable=tap >= 1.0, origin=origin, rho_range=rr, centre=c, radius=float(R),
-                   partner=np.asarray(p, dtype=np.float64), axis=axis, taper=tap)
+    out = []
+    for sign in signs:
+        axis = sign * n_sum / length if length > 0 else np.zeros(3)
+        origin = c - depth * reach * R * axis
+        if idx.size == 0:
+            rr = (0.0, 0.0)
+        elif reach == 1.0:
+            rho = np.linalg.norm(geom.V[idx] - origin, axis=1)
+            rr = (tail_mean(rho, w, lo, False), tail_mean(rho, w, 1.0 - hi, True))
+        else:
+            rr = _core_range(geom, core_idx, core_tap, c, origin, lo,
+                             0.5 * (1.0 + taper_start) * reach * R)
+        out.append(Carrier(kind="local", vertices=idx, weights=weights, movable=movable,
+                           origin=origin, rho_range=rr, centre=c, radius=float(R),
+                           partner=partner, axis=axis, taper=tap))
+    return tuple(out)
 
 
 def _core_range(geom: Geometry, idx, tap, c, origin, lo: float, h: float) -> tuple[float, float]:

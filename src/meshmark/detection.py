@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, ball_capacities, local_carrier
+from meshmark.carriers import Carrier, ball_capacities, local_carrier_signs
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
@@ -112,7 +112,8 @@ def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02
     """Every local carrier the blind search finds on ``geom`` that can be read: a norm range of
     positive width and at least ``min_capacity`` effective vertices (see :func:`read_local`).
     Each comes at both signs of its axis, as ``(carrier, mirrored)``: the faces' winding's first,
-    then the mirrored one (``local_carrier(flip=True)``) — those of the two that can be read."""
+    then the mirrored one (:func:`meshmark.carriers.local_carrier_signs`) — those of the two that
+    can be read."""
     c, p, R = find_pairs(geom, search, min_vertices=min_capacity, progress=progress)
     out = []
     for reach, take in search.readings(R, geom.diagonal):
@@ -123,13 +124,12 @@ def local_carriers(geom: Geometry, search: LocalSearch, *, range_quantiles=(0.02
             cap, _ = ball_capacities(geom, c[take], reach * R[take], taper_start=search.taper_start)
             take = take[cap >= min_capacity * (1.0 - 1e-6)]
         for i in take:
-            cars = []
-            for flip in (False, True):
-                car = local_carrier(geom, c[i], p[i], float(R[i]), taper_start=search.taper_start,
-                                    reach=reach, range_quantiles=range_quantiles, flip=flip)
-                lo, hi = car.rho_range
-                if car.vertices.size >= 2 and hi > lo and car.capacity >= min_capacity:
-                    cars.append((car, flip))
+            both = local_carrier_signs(geom, c[i], p[i], float(R[i]),
+                                       taper_start=search.taper_start, reach=reach,
+                                       range_quantiles=range_quantiles)
+            cars = [(car, flip) for car, flip in zip(both, (False, True), strict=True)
+                    if car.vertices.size >= 2 and car.rho_range[1] > car.rho_range[0]
+                    and car.capacity >= min_capacity]
             if cars:
                 out.append((CarrierSpec(c[i], p[i], float(R[i]), reach), tuple(cars)))
     return out
