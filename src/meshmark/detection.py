@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, ball_capacities, local_carrier_signs
+from meshmark.carriers import Carrier, ball_capacities, local_carrier, local_carrier_signs
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading
@@ -68,6 +68,7 @@ class LocalReading:
     n_vertices: int
     reading: BinReading
     mirrored: bool = False
+    scanned: bool = False   # found by the radius scan (meshmark.scan), not the pair search
 
 
 def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
@@ -103,6 +104,59 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
             r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant,
                              strength=strength)
             out.append(LocalReading(spec, int(car.vertices.size), r, mirrored=mirrored))
+    return out
+
+
+#: The share of the false-positive budget set aside for the radius scan's readings (method
+#: "local" and "joint" with ``Params.radius_scan``). Its readings are few — only carriers whose
+#: mark energy reaches :data:`meshmark.scan.MIN_ENERGY`, none on the unmarked crops measured —
+#: so a small share suffices: one reading at 10⁻⁷ needs 51 of 64 bits; the other groups' bar
+#: rises by ~0.003 of correlation for it.
+SCAN_SHARE = 0.1
+#: The radius scan runs only when no reading of the pair search or the global carrier looks
+#: marked (:func:`reading_energy` below this): a whole marked carrier reads ≥ 0.95.
+SCAN_WHEN_BELOW = 0.95
+
+
+def scan_share(params: Params) -> float:
+    """The budget share of the radius scan's group for ``params`` (0: no scan)."""
+    return SCAN_SHARE if params.radius_scan and params.method in ("local", "joint") else 0.0
+
+
+def reading_energy(margin, erased) -> float:
+    """A reading's mark energy, key-blind: the share of its read bins at ≥ 0.9 of the target
+    margin (0 with none read), as :func:`mark_energies`."""
+    read = ~np.asarray(erased, dtype=bool)
+    n = int(read.sum())
+    return float((np.abs(np.asarray(margin))[read] >= 0.9).sum() / n) if n else 0.0
+
+
+def read_scanned(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
+                 variant: str = "mean", strength: float = 0.1, range_quantiles=(0.02, 0.9),
+                 smoothing: float = 1.0, min_capacity: float = 0.0,
+                 geom: Geometry | None = None) -> list[LocalReading]:
+    """The local carriers the radius scan finds (:func:`meshmark.scan.scan_radii`: carriers whose
+    partner ball a crop cut, found by their own mark energy) and their bins, read on V — each at
+    the one sign of its axis whose energy is higher (``mirrored`` the flipped one). Each reading
+    enters the false-positive correction in the group ``("scan", None)`` of
+    :func:`budget_groups`. ``geom``: the analysis-surface geometry of V, if the caller has it."""
+    from meshmark.scan import scan_radii  # numba kernels compiled only where scanned
+
+    if geom is None:
+        geom = geometry(analysis_surface(V, F, smoothing), F)
+    c, R, flipped, _ = scan_radii(geom, V, search, n_bits=n_bits, min_count=min_count,
+                                  strength=strength, range_quantiles=range_quantiles,
+                                  min_capacity=min_capacity)
+    out = []
+    for ci, Ri, fi in zip(c, R, flipped, strict=True):
+        car = local_carrier(geom, ci, ci, float(Ri), taper_start=search.taper_start,
+                            range_quantiles=range_quantiles, flip=bool(fi))
+        if car.vertices.size < 2 or not car.rho_range[1] > car.rho_range[0] \
+                or car.capacity < min_capacity:
+            continue
+        r = read_carrier(V, car, n_bits, min_count=min_count, variant=variant, strength=strength)
+        out.append(LocalReading(CarrierSpec(ci, ci, float(Ri), 1.0), int(car.vertices.size), r,
+                                mirrored=bool(fi), scanned=True))
     return out
 
 
@@ -174,6 +228,7 @@ class RegionBits:
     radius: float | None = None
     reach: float | None = None  # a local carrier's reading reach (× its pair radius)
     mirrored: bool = False      # a local carrier read with its axis against the faces' winding
+    scanned: bool = False       # a local carrier the radius scan found (meshmark.scan)
 
     @property
     def erasures(self) -> int:
@@ -188,6 +243,10 @@ class Extraction:
     consensus: np.ndarray     # (N,) int8, soft majority vote over regions
     consensus_erased: np.ndarray  # (N,) bool: no region could read this bit (reported as 0)
     keyed: bool = False       # a secret key masked the bits: the margin test applies (detect_from)
+    # the share of the false-positive budget set aside for the radius scan's readings (group
+    # "scan", budget_groups) — whether or not the scan ran and found any: it runs only when no
+    # other carrier reads like a marked one, so the other readings' bar must not depend on it
+    scan_share: float = 0.0
 
     @property
     def consensus_hex(self) -> str:
@@ -226,6 +285,7 @@ class RegionDetection:
     p_margin: float | None = None  # the tail of the margin test alone (keyed extractions)
     reach: float | None = None
     mirrored: bool = False        # a local carrier read against the faces' winding (read_local)
+    scanned: bool = False         # a local carrier found by the radius scan (read_scanned)
     # p_value corrected for every reading (its group's share of the budget, budget_groups):
     # the reading is detected when this is at most the false-positive rate
     p_corrected: float = 1.0
@@ -251,21 +311,32 @@ class Detection:
         return d
 
 
-def budget_groups(regions) -> tuple[list, dict]:
-    """The groups of readings that share the false-positive budget equally: the whole-surface
-    carrier, and the local carriers of each reach (regions of the paper's methods are one group).
+def budget_groups(regions, scan_share: float = 0.0) -> tuple[list, dict, dict]:
+    """The groups of readings that share the false-positive budget: the whole-surface carrier, the
+    local carriers of each reach, and the carriers of the radius scan (regions of the paper's
+    methods are one group).
 
     Why: the correction over all readings alike let the many local readings set the bar for the
     one global carrier — corrected over ~50 readings it needed a correlation of 0.66 where Cho's
     method alone needs 0.58, so the default could miss a smoothed or noisy copy that ``global``
     finds — and, with reach-2 carriers (~500 readings), for the reach-1 ones too. With the budget
     split, the global carrier is corrected ×2 (τ 0.60) and each reach's carriers over their own
-    count × the number of groups. Returns (each reading's group, readings per group)."""
-    labels = [("local", r.reach) if r.kind == "local" else (r.kind, None) for r in regions]
+    count × the number of groups. The radius scan (group ``("scan", None)``) gets ``scan_share``
+    of the budget whenever it is set aside (:attr:`Extraction.scan_share`), present or not, the
+    other groups equal parts of the rest. Returns (each reading's group, readings per group, each
+    group's share of the budget)."""
+    labels = [("scan", None) if getattr(r, "scanned", False)
+              else ("local", r.reach) if r.kind == "local" else (r.kind, None) for r in regions]
     sizes: dict = {}
     for g in labels:
         sizes[g] = sizes.get(g, 0) + 1
-    return labels, sizes
+    others = [g for g in sizes if g != ("scan", None)]
+    if scan_share > 0.0:
+        shares = {g: (1.0 - scan_share) / max(len(others), 1) for g in others}
+        shares[("scan", None)] = scan_share
+    else:
+        shares = {g: 1.0 / max(len(sizes), 1) for g in sizes}
+    return labels, sizes, shares
 
 
 def detect_from(extraction: Extraction, payload, params: Params = Params()) -> Detection:
@@ -280,9 +351,9 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
     """
     bits = payload_bits(payload, params)
     regions = extraction.regions
-    labels, sizes = budget_groups(regions)
-    n_groups = max(len(sizes), 1)
-    levels = {g: reading_level(k, n_groups, params.false_positive_rate) for g, k in sizes.items()}
+    labels, sizes, shares = budget_groups(regions, extraction.scan_share)
+    levels = {g: reading_level(k, 1, params.false_positive_rate, share=shares[g])
+              for g, k in sizes.items()}
     out, best_fpp = [], 1.0
     if regions:
         # every reading at once: eq. 15 over the read bins from counts (for 0/1 vectors exactly
@@ -312,21 +383,23 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
         if extraction.keyed:
             p_margin = float(p_margins[i])
             p = min(1.0, 2.0 * min(p_corr, p_margin))
-        adjusted = corrected(p, sizes[labels[i]], n_groups)
+        adjusted = corrected(p, sizes[labels[i]], share=shares[labels[i]])
         best_fpp = min(best_fpp, adjusted)
         out.append(RegionDetection(
             id=r.id, seed_vertex=r.seed_vertex, n_vertices=r.n_vertices, bits=to_hex(r.bits),
             erasures=r.erasures, correlation=c, p_value=p,
             detected=adjusted <= params.false_positive_rate, partition=r.partition,
             kind=r.kind, centre=r.centre, radius=r.radius, p_correlation=p_corr,
-            p_margin=p_margin, reach=r.reach, mirrored=r.mirrored, p_corrected=adjusted,
+            p_margin=p_margin, reach=r.reach, mirrored=r.mirrored, scanned=r.scanned,
+            p_corrected=adjusted,
             level=levels[labels[i]],
         ))
     n1 = int(bits.sum())
     # τ of the group of the best reading (all readings, for one group)
     best = max(range(len(out)), key=lambda i: out[i].correlation, default=None)
     n_best = sizes[labels[best]] if best is not None else 1
-    tau = threshold(n1, params.n_bits - n1, n_best, params.false_positive_rate / n_groups)
+    share = shares[labels[best]] if best is not None else 1.0
+    tau = threshold(n1, params.n_bits - n1, n_best, params.false_positive_rate * share)
     max_corr = out[best].correlation if best is not None else 0.0
     # Regions of different partitions can share a seed (the same place on the mesh): count places.
     # Local carriers have no seed: each detected one is a place of its own, once whichever sign of
@@ -363,9 +436,11 @@ def local_extraction(found, key, params: Params) -> Extraction:
             out.append(RegionBits(
                 id=i, seed_vertex=-1, n_vertices=f.n_vertices, bits=bits[i], erased=erased[i],
                 margin=margin[i], kind="local", centre=tuple(map(float, f.spec.centre)),
-                radius=float(f.spec.radius), reach=float(f.spec.reach), mirrored=f.mirrored))
+                radius=float(f.spec.radius), reach=float(f.spec.reach), mirrored=f.mirrored,
+                scanned=f.scanned))
     return Extraction(method=params.method, n_bits=params.n_bits, regions=tuple(out),
-                      keyed=key is not None, **_consensus(out, params.n_bits))
+                      keyed=key is not None, scan_share=scan_share(params),
+                      **_consensus(out, params.n_bits))
 
 
 def mark_energies(regions) -> np.ndarray:
@@ -399,5 +474,5 @@ def merge_extractions(method: str, glob: Extraction, local: Extraction) -> Extra
     over all of them (:func:`detect_from`)."""
     regions = [replace(r, id=i) for i, r in enumerate((*glob.regions, *local.regions))]
     return Extraction(method=method, n_bits=glob.n_bits, regions=tuple(regions),
-                      keyed=glob.keyed and local.keyed,
+                      keyed=glob.keyed and local.keyed, scan_share=local.scan_share,
                       **_consensus(regions, glob.n_bits, always=range(len(glob.regions))))

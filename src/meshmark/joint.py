@@ -20,6 +20,7 @@ import numpy as np
 from meshmark.carriers import Carrier, ball_capacities
 from meshmark.detection import (
     MIN_DETECTABLE_BITS,
+    SCAN_WHEN_BELOW,
     Detection,
     Extraction,
     LocalReading,
@@ -28,7 +29,10 @@ from meshmark.detection import (
     merge_extractions,
     payload_bits,
     read_local,
+    read_scanned,
+    reading_energy,
     same_carrier,
+    scan_share,
     search_for,
 )
 from meshmark.embedding import CarrierSpec, EmbedReport, RegionReport, embed_local
@@ -275,6 +279,29 @@ def _read_local(V, F, params: Params, geom=None, progress: Progress = None) -> l
                       geom=geom, progress=progress)
 
 
+def _read_found(V, F, params: Params, energies=(), progress: Progress = None
+                ) -> list[LocalReading]:
+    """The pair search's readings (:func:`_read_local`) and, when none of them nor any reading
+    whose mark energies are ``energies`` (the global carrier's) looks marked, the radius scan's
+    (:func:`meshmark.detection.read_scanned`, ``Params.radius_scan``) — one analysis surface for
+    both. The rule is key- and payload-blind, so the extraction stays one function of the mesh."""
+    geom = geometry(analysis_surface(V, F, params.local_smoothing), F)
+    found = _read_local(V, F, params, geom=geom, progress=progress)
+    if not scan_share(params):
+        return found
+    best = max([*energies, *(reading_energy(f.reading.margin, f.reading.erased) for f in found)],
+               default=0.0)
+    if best >= SCAN_WHEN_BELOW:
+        return found
+    if progress:
+        progress("scanning radii for carriers whose partner was cut")
+    return found + read_scanned(V, F, params.n_bits, search_for(params.local_band, params.reaches),
+                                min_count=params.min_bin_count, variant=params.variant,
+                                strength=params.carrier_strength,
+                                range_quantiles=params.range_quantiles,
+                                min_capacity=params.min_capacity, geom=geom)
+
+
 def extract_global(V, F, key, params: Params) -> Extraction:
     """The global carrier's reading inside method "joint" (method "global"'s extraction)."""
     ext = extract_regions(V, F, key, global_params(params))
@@ -282,13 +309,16 @@ def extract_global(V, F, key, params: Params) -> Extraction:
 
 
 def extract_carriers(V, F, key, params: Params, progress: Progress) -> Extraction:
-    found = _read_local(V, F, params, progress=_prefixed(progress, "finding local carriers"))
-    ext = local_extraction(found, key, params)
+    glob = None
     if params.method == "joint":
         if progress:
             progress("reading the global carrier")
-        ext = merge_extractions(params.method, extract_global(V, F, key, params), ext)
-    return ext
+        glob = extract_global(V, F, key, params)
+    energies = [reading_energy(r.margin, r.erased) for r in glob.regions] if glob else []
+    found = _read_found(V, F, params, energies,
+                        progress=_prefixed(progress, "finding local carriers"))
+    ext = local_extraction(found, key, params)
+    return ext if glob is None else merge_extractions(params.method, glob, ext)
 
 
 def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
@@ -302,7 +332,7 @@ def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
     r, reg = read_region(V, reg, gp)
     glob = LocalReading(CarrierSpec(reg.centre, reg.centre, float("inf")), int(reg.vertices.size),
                         r)
-    found = _read_local(V, F, params)
+    found = _read_found(V, F, params, [reading_energy(r.margin, r.erased)])
     return [glob, *found]
 
 

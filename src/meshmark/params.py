@@ -151,6 +151,12 @@ class Params:
         range a hair away from where the embedder did. 0 is Cho's map, which keeps the edges
         fixed. Measured (docs/crop-carriers.md "A guard band at the bin edges"). The salient and
         global methods use Cho's map as published.
+    radius_scan : methods local and joint: when no carrier the pair search finds reads like a
+        marked one (nor the global carrier), the extractor also scans the radii around every
+        mean-shift fixed point for carriers whose partner ball a crop cut (:mod:`meshmark.scan`),
+        with its own share of the false-positive budget
+        (:data:`meshmark.detection.SCAN_SHARE`). Only the extractor uses it. False: the pair
+        search alone, the whole budget to its readings.
     """
 
     method: str = "joint"
@@ -183,6 +189,7 @@ class Params:
     max_rms: float | None = None
     tangent_cost: float | None = None
     bin_guard: float = 0.05
+    radius_scan: bool = True
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),

@@ -108,22 +108,24 @@ def familywise(p, n_regions):
     return float(out) if out.ndim == 0 else out
 
 
-def corrected(p, n_in_group, n_groups: int = 1):
+def corrected(p, n_in_group, n_groups: int = 1, share=None):
     """A reading's p-value corrected for every reading of a detection whose false-positive budget
-    is shared equally by ``n_groups`` groups of readings (weighted Šidák): ``n_groups`` ×
-    :func:`familywise` over the ``n_in_group`` readings of its own group, capped at 1. The reading
-    is detected when this is at most the rate. Valid: each group's chance of any false detection
-    is at most rate / ``n_groups``, so the whole detection's is at most the rate. One group is the
-    plain correction over all readings. ``p`` and ``n_in_group`` may be arrays (elementwise, an
-    array back); scalars give a float."""
-    out = np.minimum(1.0, max(int(n_groups), 1) * np.asarray(familywise(p, n_in_group)))
+    is shared by groups of readings (weighted Šidák): :func:`familywise` over the ``n_in_group``
+    readings of its own group, divided by the group's ``share`` of the budget (default: an equal
+    share, ``1 / n_groups``), capped at 1. The reading is detected when this is at most the rate.
+    Valid: each group's chance of any false detection is at most its share of the rate, and the
+    shares sum to at most 1. One group is the plain correction over all readings. ``p``,
+    ``n_in_group`` and ``share`` may be arrays (elementwise, an array back); scalars give a float."""
+    frac = 1.0 / max(int(n_groups), 1) if share is None else np.asarray(share, dtype=np.float64)
+    out = np.minimum(1.0, np.asarray(familywise(p, n_in_group)) / frac)
     return float(out) if out.ndim == 0 else out
 
 
-def reading_level(n_in_group: int, n_groups: int, false_positive_rate: float) -> float:
+def reading_level(n_in_group: int, n_groups: int, false_positive_rate: float,
+                  share: float | None = None) -> float:
     """The p-value one reading must reach: :func:`corrected` at most ``false_positive_rate``."""
-    share = false_positive_rate / max(int(n_groups), 1)
-    return float(-np.expm1(np.log1p(-share) / max(int(n_in_group), 1)))
+    frac = 1.0 / max(int(n_groups), 1) if share is None else float(share)
+    return float(-np.expm1(np.log1p(-false_positive_rate * frac) / max(int(n_in_group), 1)))
 
 
 def threshold(n1: int, n0: int, n_regions: int, false_positive_rate: float = 1e-6) -> float:

@@ -117,15 +117,16 @@ def collusion(extraction: Extraction, issued: list[Issued], params: Params = Par
     bits = [parse_hex(row.payload, params.n_bits) for row in issued]
     read = np.array([r.bits for r in extraction.regions])
     live = ~np.array([r.erased for r in extraction.regions])
-    labels, sizes = budget_groups(extraction.regions)
+    labels, sizes, shares = budget_groups(extraction.regions, extraction.scan_share)
     group_size = np.array([sizes[g] for g in labels])
+    group_share = np.array([shares[g] for g in labels])
     best = None
     for i, j in combinations(range(len(issued)), 2):
         ok = (bits[i] == bits[j])[None, :] & live
         n = ok.sum(axis=1)
         k = ((read == bits[i][None, :]) & ok).sum(axis=1)
         p = _binomial_tail(k, n)
-        each = corrected(p, group_size, len(sizes))   # every reading at once
+        each = corrected(p, group_size, share=group_share)   # every reading at once
         r = int(np.argmin(each))
         fpp = familywise(float(each[r]), n_pairs)
         if best is None or fpp < best[0]:

@@ -1,0 +1,352 @@
+"""The radius scan: local carriers found again without their partner ball.
+
+A local carrier's radius comes from a pair of mean-shift fixed points, ``R = γ·|c − c'|``
+(:mod:`meshmark.carriers`), so the pair search (:func:`meshmark.search.find_pairs`) finds a carrier
+only where a crop left *both* balls whole. Measured on the crop benchmark's meshes (session 18,
+docs/crop-carriers.md): 5–8 of 20 plane cuts of 50 % on bunny, elephant and fandisk leave some
+marked carrier's own ball whole but cut its partner's — and no carrier of the other kind — so the
+mark was lost although a whole carrier held it. Without the partner the radius must be found to
+0.1–0.2 %: read 0.2 % off, a marked carrier's correlation falls to 0.3–1.0; 1 % off, to noise.
+
+What survives in that ball is the mark itself. For every mean-shift fixed point ``c`` of the
+suspect (the modes of the search's radius grid, on the analysis surface), the scan follows the
+fixed point ``c(R)`` of ``B(c, R)`` over the radii around its grid radius (``± half a grid
+step``), in steps of 0.2 %, and measures at each the carrier's *mark energy* — the share of its
+readable bins whose statistic sits near an embedding target (``|margin| ≥ 0.5``, both signs of the
+axis); around its two highest peaks it refines in steps of 0.025 % on the sharper share
+(``|margin| ≥ 0.9``). A marked carrier's whole ball reads that share at 0.96–1.00 at its radius
+(bunny, 30 % and 50 % cuts); unmarked fixed points peak at 0.39–0.83.
+
+The energies do not depend on the key nor on the payload, so choosing a carrier's radius, its
+sign, and which carriers are read at all by energy (:data:`MIN_ENERGY`) leaves the null of the
+read bits against a random payload exact: only the carriers read are counted in the false-positive
+correction, in a group of their own (:func:`meshmark.detection.budget_groups`). The energies here
+are computed in one numba pass per radius, the same sums as :func:`meshmark.carriers.local_carrier`
+and :func:`meshmark.histogram.read_bits`; the carriers chosen are then built and read by those
+functions themselves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from meshmark.carriers import _cell_range, _shift, _taper, ball_capacities, mean_shift
+from meshmark.search import LocalSearch, _dedupe_points, _voxel_starts, proxy_geometry
+from meshmark.surface import Geometry
+
+#: The coarse step of the scan (relative) and the fine step of its refinement: the share of bins
+#: at |margin| ≥ 0.5 stays ≥ 0.7 within 0.2 % of a marked carrier's radius (bunny's five
+#: carriers), the share at ≥ 0.9 falls to 0.4–0.9 within 0.1 %.
+COARSE_STEP = 0.002
+FINE_STEP = 0.00025
+#: coarse peaks refined per fixed point
+PEAKS = 2
+#: Carriers whose best share of bins at |margin| ≥ 0.9 is below this are not read (nor counted).
+#: Marked whole carriers: 0.96–1.00; unmarked fixed points of bunny's 30 % and 50 % cuts: at most
+#: 0.83 (the pair search's unmarked carriers, on a 10k-vertex bumpy sphere: at most 0.86).
+MIN_ENERGY = 0.9
+#: the fewest readable bins a scanned carrier needs (as for detection, 2^-20 ≈ 1e-6)
+MIN_READ = 20
+
+
+@njit(cache=True)
+def _tail_means(x, w, q_lo, q_hi, order):
+    """Weighted means of the lowest ``q_lo`` and the highest ``q_hi`` fractions of the weight mass
+    of ``x`` (:func:`meshmark.carriers.tail_mean`) in O(m): the values are bucketed, the buckets
+    wholly inside a tail summed, and only the bucket a tail ends in sorted. ``order`` is scratch."""
+    m = x.size
+    nb = 128
+    x_min = x[0]
+    x_max = x[0]
+    tot = 0.0
+    for i in range(m):
+        x_min = min(x_min, x[i])
+        x_max = max(x_max, x[i])
+        tot += w[i]
+    span = x_max - x_min
+    if not span > 0.0:
+        return x_min, x_max
+    bw = np.zeros(nb)
+    bwx = np.zeros(nb)
+    for i in range(m):
+        b = min(int((x[i] - x_min) / span * nb), nb - 1)
+        bw[b] += w[i]
+        bwx[b] += w[i] * x[i]
+    out = np.zeros(2)
+    for side in range(2):
+        need = (q_lo if side == 0 else q_hi) * tot
+        cum = 0.0
+        sx = 0.0
+        sw = 0.0
+        edge = -1
+        for t in range(nb):
+            b = t if side == 0 else nb - 1 - t
+            if cum + bw[b] < need:
+                cum += bw[b]
+                sx += bwx[b]
+                sw += bw[b]
+            else:
+                edge = b
+                break
+        if edge >= 0:
+            k = 0
+            for i in range(m):
+                if min(int((x[i] - x_min) / span * nb), nb - 1) == edge:
+                    order[k] = i
+                    k += 1
+            vals = np.empty(k)
+            for t in range(k):
+                vals[t] = x[order[t]]
+            srt = np.argsort(vals)
+            for t in range(k):
+                i = order[srt[t]] if side == 0 else order[srt[k - 1 - t]]
+                take = min(w[i], max(need - cum, 0.0))
+                cum += w[i]
+                if take > 0.0:
+                    sx += take * x[i]
+                    sw += take
+                if cum >= need:
+                    break
+        out[side] = sx / sw if sw > 0.0 else 0.0
+    return out[0], out[1]
+
+
+@njit(cache=True)
+def _energies(Va, A, VA, Vr, lo, cell, dims, start, order, c, R, inner, n_bits, min_count,
+              strength, q_lo, q_hi, idx, tap, w, ra, srt, s0, s1, s2, out):
+    """Mark energies of the carrier ``B(c, R)`` at both signs of its axis: ``out[s]`` the share of
+    readable bins at |margin| ≥ 0.9, ``out[2 + s]`` at ≥ 0.5 (s = 0 the winding's sign, 1 the
+    flipped). Returns the fewer of the two signs' readable bins (0 if the carrier is empty)."""
+    i0, i1, j0, j1, k0, k1 = _cell_range(lo, cell, dims, c, R)
+    R2 = R * R
+    m = 0
+    nx = 0.0
+    ny = 0.0
+    nz = 0.0
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            base = (i * dims[1] + j) * dims[2]
+            for q in range(base + k0, base + k1 + 1):
+                for t in range(start[q], start[q + 1]):
+                    v = order[t]
+                    dx = Va[v, 0] - c[0]
+                    dy = Va[v, 1] - c[1]
+                    dz = Va[v, 2] - c[2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 >= R2:
+                        continue
+                    tp = _taper(np.sqrt(d2) / R, inner)
+                    if tp <= 0.0:
+                        continue
+                    idx[m] = v
+                    tap[m] = tp
+                    w[m] = A[v] * tp
+                    m += 1
+                    nx += tp * VA[v, 0]
+                    ny += tp * VA[v, 1]
+                    nz += tp * VA[v, 2]
+    out[:] = 0.0
+    length = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if m < 2 or length <= 0.0:
+        return 0
+    fewest = n_bits
+    for si in range(2):
+        sign = 1.0 if si == 0 else -1.0
+        ox = c[0] - R * sign * nx / length
+        oy = c[1] - R * sign * ny / length
+        oz = c[2] - R * sign * nz / length
+        for t in range(m):
+            v = idx[t]
+            ra[t] = np.sqrt((Va[v, 0] - ox) ** 2 + (Va[v, 1] - oy) ** 2 + (Va[v, 2] - oz) ** 2)
+        r_lo, r_hi = _tail_means(ra[:m], w[:m], q_lo, q_hi, srt)
+        if not r_hi > r_lo:
+            fewest = 0
+            continue
+        width = (r_hi - r_lo) / n_bits
+        s0[:] = 0.0
+        s1[:] = 0.0
+        s2[:] = 0.0
+        for t in range(m):
+            v = idx[t]
+            rr = np.sqrt((Vr[v, 0] - ox) ** 2 + (Vr[v, 1] - oy) ** 2 + (Vr[v, 2] - oz) ** 2)
+            x = (rr - r_lo) / width
+            if x < 0.0 or x > n_bits:
+                continue
+            b = min(int(x), n_bits - 1)
+            s0[b] += w[t] * (x - b)
+            s1[b] += w[t]
+            s2[b] += w[t] * w[t]
+        n_read = 0
+        high = 0
+        mid = 0
+        for b in range(n_bits):
+            if s2[b] > 0.0 and s1[b] * s1[b] >= min_count * s2[b]:
+                n_read += 1
+                margin = abs(s0[b] / s1[b] - 0.5) / strength
+                high += margin >= 0.9
+                mid += margin >= 0.5
+        if n_read > 0:
+            out[si] = high / n_read
+            out[2 + si] = mid / n_read
+        fewest = min(fewest, n_read)
+    return fewest
+
+
+@njit(cache=True)
+def _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, tol, iters):
+    """Mean shift of ``c`` (in place) in B(c, R) until a step is at most ``tol``·R; False if the
+    ball emptied."""
+    for _ in range(iters):
+        if not _shift(Va, A, lo, cell, dims, start, order, c, R, inner, nxt):
+            return False
+        step = np.sqrt(((nxt - c) ** 2).sum())
+        c[:] = nxt
+        if step <= tol * R:
+            break
+    return True
+
+
+@njit(cache=True, parallel=True)
+def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n_bits, min_count,
+          strength, q_lo, q_hi, min_read, fine_step, n_fine, peaks):
+    """Per start ``C0[s]`` (a fixed point at radius ``r0[s]``): the fixed point followed over the
+    radii ``r0[s]·factors`` (ascending, 1 among them), then refined around its ``peaks`` highest
+    coarse energies. Returns per start the best fine energy (the share at ≥ 0.9, the sign's that
+    is higher), its sign (0 the winding's, 1 flipped), radius and centre (radius 0: none read)."""
+    ns = C0.shape[0]
+    nf = factors.size
+    best_e = np.zeros(ns)
+    best_sign = np.zeros(ns, np.int64)
+    best_R = np.zeros(ns)
+    best_c = np.zeros((ns, 3))
+    mid = 0
+    for f in range(nf):
+        if factors[f] <= 1.0:
+            mid = f
+    n = Va.shape[0]
+    for s in prange(ns):
+        idx = np.empty(n, np.int64)
+        tap = np.empty(n)
+        w = np.empty(n)
+        ra = np.empty(n)
+        srt = np.empty(n, np.int64)
+        s0 = np.empty(n_bits)
+        s1 = np.empty(n_bits)
+        s2 = np.empty(n_bits)
+        e = np.empty(4)
+        nxt = np.empty(3)
+        coarse = np.full(nf, -1.0)
+        cs = np.zeros((nf, 3))
+        prev = np.empty(3)
+        for direction in range(2):   # up from the start's radius, then down
+            c = C0[s].copy()
+            fs = range(mid, nf) if direction == 0 else range(mid - 1, -1, -1)
+            first = True
+            for f in fs:
+                R = r0[s] * factors[f]
+                if not first:
+                    # the fixed point moves smoothly with R: start from the linear prediction
+                    d = c - prev
+                    prev[:] = c
+                    c += d
+                else:
+                    prev[:] = c
+                if not _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, 1e-7, 40):
+                    break
+                if first and direction == 1:
+                    prev[:] = C0[s]
+                first = False
+                cs[f] = c
+                got = _energies(Va, A, VA, Vr, lo, cell, dims, start, order, c, R, inner, n_bits,
+                                min_count, strength, q_lo, q_hi, idx, tap, w, ra, srt, s0, s1, s2,
+                                e)
+                if got >= min_read:
+                    coarse[f] = max(e[2], e[3]) + 1e-3 * max(e[0], e[1])
+        for _ in range(peaks):
+            f = np.argmax(coarse)
+            if coarse[f] < 0.0:
+                break
+            for g in range(max(f - 1, 0), min(f + 2, nf)):
+                coarse[g] = -1.0
+            Rc = r0[s] * factors[f]
+            for j in range(-n_fine, n_fine + 1):
+                R = Rc * (1.0 + fine_step) ** j
+                c = cs[f].copy()
+                if not _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, 1e-10, 80):
+                    continue
+                got = _energies(Va, A, VA, Vr, lo, cell, dims, start, order, c, R, inner, n_bits,
+                                min_count, strength, q_lo, q_hi, idx, tap, w, ra, srt, s0, s1, s2,
+                                e)
+                if got < min_read:
+                    continue
+                sign = 0 if e[0] >= e[1] else 1
+                score = e[sign] + 1e-3 * e[2 + sign]
+                if score > best_e[s]:
+                    best_e[s] = score
+                    best_sign[s] = sign
+                    best_R[s] = R
+                    best_c[s] = c
+    return best_e, best_sign, best_R, best_c
+
+
+def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.0):
+    """The fixed points the scan follows: at every radius ``r`` of the search's grid, the mean-shift
+    modes from the search's voxel starts (found on the proxy lumped at ``proxy_cell``·r, as
+    :func:`meshmark.search.find_pairs` does, then converged on the mesh), distinct, whose ball
+    at the top of the radii scanned around ``r`` can hold ``min_capacity`` effective vertices.
+    Returns ``(starts (s, 3), radii (s,))``."""
+    D = geom.diagonal
+    s = search
+    n_r = int(np.floor(np.log(s.radius_max / s.radius_min) / np.log(s.radius_step))) + 1
+    half = np.sqrt(s.radius_step)
+    held = geom.area > 0
+    density = held.sum() / max(float(geom.area[held].sum()), 1e-300)
+    C_all, r_all = [], []
+    for k in range(n_r):
+        r = D * s.radius_min * s.radius_step ** k
+        if density * np.pi * (half * r) ** 2 < min_capacity:
+            continue   # even a flat disc this large holds too few vertices
+        g = proxy_geometry(geom, s.proxy_cell * r) if s.proxy_cell > 0 else geom
+        C = mean_shift(g, _voxel_starts(g, s.start_spacing * r), r, taper_start=s.taper_start,
+                       tol=1e-4, iters=100)
+        C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
+        C = mean_shift(geom, C, r, taper_start=s.taper_start, tol=1e-9, iters=300)
+        C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 1e-4 * r)
+        if min_capacity > 0 and len(C):
+            cap, _ = ball_capacities(geom, C, half * r, taper_start=s.taper_start)
+            C = C[cap >= min_capacity]
+        C_all.append(C)
+        r_all.append(np.full(len(C), r))
+    if not C_all:
+        return np.empty((0, 3)), np.empty(0)
+    return np.concatenate(C_all), np.concatenate(r_all)
+
+
+def scan_radii(geom: Geometry, V, search: LocalSearch, *, n_bits: int, min_count: float,
+               strength: float, range_quantiles=(0.02, 0.9), min_capacity: float = 0.0,
+               min_energy: float = MIN_ENERGY):
+    """The carriers the radius scan reads on ``geom`` (the analysis surface; bins on the real
+    positions ``V``): distinct ``(c, R, flipped)`` whose best mark energy reaches ``min_energy``.
+    Returns ``(centres (k, 3), radii (k,), flipped (k,) bool, energies (k,))``."""
+    C0, r0 = scan_starts(geom, search, min_capacity=min_capacity)
+    if len(C0) == 0:
+        return np.empty((0, 3)), np.empty(0), np.empty(0, bool), np.empty(0)
+    lo, cell, dims, start, order = geom.grid
+    Vs, As, packed = geom.packed
+    VA = np.ascontiguousarray(geom.vector_area[order])
+    Vr = np.ascontiguousarray(np.asarray(V, dtype=np.float64)[order])
+    n_side = int(np.ceil(0.5 * np.log(search.radius_step) / np.log1p(COARSE_STEP)))
+    factors = (1.0 + COARSE_STEP) ** np.arange(-n_side, n_side + 1)
+    n_fine = int(round(COARSE_STEP / FINE_STEP))
+    q_lo, q_hi = range_quantiles
+    e, sign, R, c = _scan(Vs, As, VA, Vr, lo, cell, dims, start, packed,
+                          np.ascontiguousarray(C0), r0, factors, float(search.taper_start),
+                          int(n_bits), float(min_count), float(strength), float(q_lo),
+                          float(1.0 - q_hi), MIN_READ, FINE_STEP, n_fine, PEAKS)
+    keep = np.flatnonzero((R > 0) & (e >= min_energy))
+    # many starts climb to the same carrier: keep one of each
+    key = np.round(np.column_stack([c[keep], R[keep], sign[keep]]) / (1e-6 * geom.diagonal))
+    _, first = np.unique(key.astype(np.int64), axis=0, return_index=True)
+    keep = keep[np.sort(first)]
+    return c[keep], R[keep], sign[keep] == 1, np.minimum(e[keep], 1.0)
