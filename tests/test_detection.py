@@ -13,9 +13,10 @@ from shapes import bumpy
 
 from meshmark import attacks
 from meshmark.carriers import ball, local_carrier, local_carrier_signs
-from meshmark.detection import Extraction, RegionBits, read_local, search_for
+from meshmark.detection import Extraction, RegionBits, read_local, read_scanned, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params
+from meshmark.scan import scan_search
 from meshmark.smoothing import analysis_surface
 from meshmark.statistics import threshold
 from meshmark.surface import geometry
@@ -185,6 +186,42 @@ def test_detected_after_a_crop_that_keeps_one_carrier_whole(marked):
     # and the same crop of the unmarked mesh is not
     V2, G2 = attacks.crop_plane(V, F, 0.25, direction=direction)
     assert not detect_arrays(V2, G2, bits, key=KEY, params=PARAMS).detected
+
+
+def test_a_carrier_whose_partner_was_cut_is_found_by_the_radius_scan(marked):
+    # cut just beyond a marked carrier's own ball, through its partner's: the pair search cannot
+    # find it (its radius came from the partner), the radius scan finds it from its mark, at the
+    # sign it was marked, and it reads every bit
+    V, F, W, bits, report = marked
+    g = geometry(analysis_surface(W, F), F)
+    found = read_local(W, F, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1)
+    rep = report.regions[0]
+    spec = min(found, key=lambda f: np.linalg.norm(f.spec.centre - np.array(rep.centre))).spec
+    c, R = spec.centre, spec.radius
+    d = (spec.partner - c) / np.linalg.norm(spec.partner - c)
+    keep = np.all((W[F] - c) @ d <= 1.1 * R, axis=1)
+    W2, F2, vmap = attacks._keep_faces(W, F, keep)
+    kept = np.zeros(len(W), bool)
+    kept[vmap] = True
+    assert kept[ball(g, c, R)].all() and not kept[ball(g, spec.partner, R)].all()
+    tol = 1e-3 * R
+    pairs = read_local(W2, F2, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1,
+                       min_capacity=160)
+    assert not any(np.linalg.norm(f.spec.centre - c) < tol and abs(f.spec.radius / R - 1) < 5e-4
+                   for f in pairs)
+    band = PARAMS.local_band
+    scanned = read_scanned(W2, F2, 32, scan_search(search_for(band), band), min_count=5,
+                           strength=0.1, min_capacity=160)
+    # the cut moves the analysis surface near it a little (the ball's own fixed point by 4e-4 R):
+    # the scan's carrier is within 0.2 % of the embedded one
+    hit = [f for f in scanned if np.linalg.norm(f.spec.centre - c) < 2e-3 * R
+           and abs(f.spec.radius / R - 1) < 2e-3]
+    assert hit and hit[0].scanned and not hit[0].mirrored
+    ext = local_extraction(hit[:1], KEY, PARAMS)
+    r = ext.regions[0]
+    assert r.scanned and np.array_equal(r.bits[~r.erased], bits[~r.erased])
+    det = detect_from(ext, bits, PARAMS)
+    assert det.detected and det.regions[0].scanned
 
 
 def test_mesh_too_small_for_local_carriers_is_refused():

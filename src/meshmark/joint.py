@@ -42,6 +42,7 @@ from meshmark.params import Params
 from meshmark.payload import to_hex
 from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
 from meshmark.regions import Progress, global_region
+from meshmark.scan import scan_search
 from meshmark.search import choose_carriers, find_pairs, readable_floor
 from meshmark.smoothing import Smoother, analysis_surface
 from meshmark.surface import geometry
@@ -295,7 +296,8 @@ def _read_found(V, F, params: Params, energies=(), progress: Progress = None
         return found
     if progress:
         progress("scanning radii for carriers whose partner was cut")
-    return found + read_scanned(V, F, params.n_bits, search_for(params.local_band, params.reaches),
+    search = scan_search(search_for(params.local_band, params.reaches), params.local_band)
+    return found + read_scanned(V, F, params.n_bits, search,
                                 min_count=params.min_bin_count, variant=params.variant,
                                 strength=params.carrier_strength,
                                 range_quantiles=params.range_quantiles,

@@ -269,6 +269,7 @@ def evidence_report(V, F, extraction: Extraction, payload, *, key: str | None,
         rgb = ",".join(str(int(round(255 * v))) for v in swatch.get(i, GREY))
         where = (f"ball at ({', '.join(f'{v:.4g}' for v in r.centre)}), radius {r.radius:.4g}"
                  + (", read mirrored" if r.mirrored else "")
+                 + (", found by the radius scan (its partner ball cut)" if r.scanned else "")
                  if r.centre is not None else
                  "whole surface" if r.kind == "global" else f"seed vertex {r.seed_vertex}"
                  + (f", partition {r.partition}" if r.partition else ""))

@@ -42,6 +42,8 @@ COARSE_STEP = 0.002
 FINE_STEP = 0.00025
 #: coarse peaks refined per fixed point
 PEAKS = 2
+#: mean-shift steps per radius while a fixed point is followed (the chosen one is then converged)
+SHIFTS = 4
 #: Carriers whose best share of bins at |margin| ≥ 0.9 is below this are not read (nor counted).
 #: Marked whole carriers: 0.96–1.00; unmarked fixed points of bunny's 30 % and 50 % cuts: at most
 #: 0.83 (the pair search's unmarked carriers, on a 10k-vertex bumpy sphere: at most 0.86).
@@ -252,7 +254,10 @@ def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n
                     c += d
                 else:
                     prev[:] = c
-                if not _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, 1e-7, 40):
+                # a few shifts per step follow the fixed point (a crawling track on a near-
+                # degenerate patch, e.g. a sphere's, would take hundreds to converge)
+                if not _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, 1e-7,
+                                 SHIFTS):
                     break
                 if first and direction == 1:
                     prev[:] = C0[s]
@@ -270,11 +275,12 @@ def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n
             for g in range(max(f - 1, 0), min(f + 2, nf)):
                 coarse[g] = -1.0
             Rc = r0[s] * factors[f]
+            c = cs[max(f - 1, 0)].copy()
             for j in range(-n_fine, n_fine + 1):
                 R = Rc * (1.0 + fine_step) ** j
-                c = cs[f].copy()
-                if not _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, 1e-10, 80):
-                    continue
+                if not _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, 1e-9,
+                                 SHIFTS):
+                    break
                 got = _energies(Va, A, VA, Vr, lo, cell, dims, start, order, c, R, inner, n_bits,
                                 min_count, strength, q_lo, q_hi, idx, tap, w, ra, srt, s0, s1, s2,
                                 e)
@@ -286,8 +292,17 @@ def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n
                     best_e[s] = score
                     best_sign[s] = sign
                     best_R[s] = R
-                    best_c[s] = c
+                    best_c[s] = c.copy()
     return best_e, best_sign, best_R, best_c
+
+
+def scan_search(search: LocalSearch, band: tuple[float, float]) -> LocalSearch:
+    """The radii the scan covers: from the embedder's band's bottom (× the suspect's diagonal: a
+    crop only shrinks the diagonal, so a carrier's radius relative to it only grows) to the pair
+    search's top (1.7 × the band's top, a 50 % cut)."""
+    from dataclasses import replace
+
+    return replace(search, radius_min=float(band[0]))
 
 
 def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.0):
@@ -298,8 +313,9 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
     Returns ``(starts (s, 3), radii (s,))``."""
     D = geom.diagonal
     s = search
-    n_r = int(np.floor(np.log(s.radius_max / s.radius_min) / np.log(s.radius_step))) + 1
     half = np.sqrt(s.radius_step)
+    # every radius of [radius_min, radius_max] within half a step of a level
+    n_r = int(np.floor(np.log(s.radius_max / s.radius_min) / np.log(s.radius_step) + 0.5)) + 1
     held = geom.area > 0
     density = held.sum() / max(float(geom.area[held].sum()), 1e-300)
     C_all, r_all = [], []
@@ -312,7 +328,8 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
                        tol=1e-4, iters=100)
         C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
         C = mean_shift(geom, C, r, taper_start=s.taper_start, tol=1e-9, iters=300)
-        C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 1e-4 * r)
+        # starts this close follow one track
+        C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
         if min_capacity > 0 and len(C):
             cap, _ = ball_capacities(geom, C, half * r, taper_start=s.taper_start)
             C = C[cap >= min_capacity]
@@ -345,6 +362,11 @@ def scan_radii(geom: Geometry, V, search: LocalSearch, *, n_bits: int, min_count
                           int(n_bits), float(min_count), float(strength), float(q_lo),
                           float(1.0 - q_hi), MIN_READ, FINE_STEP, n_fine, PEAKS)
     keep = np.flatnonzero((R > 0) & (e >= min_energy))
+    # the followed fixed point converged at the chosen radius (what the carrier is built from)
+    for i in keep:
+        c[i] = mean_shift(geom, c[i][None], float(R[i]), taper_start=search.taper_start,
+                          tol=1e-12, iters=1000)[0]
+    keep = keep[np.all(np.isfinite(c[keep]), axis=1)]
     # many starts climb to the same carrier: keep one of each
     key = np.round(np.column_stack([c[keep], R[keep], sign[keep]]) / (1e-6 * geom.diagonal))
     _, first = np.unique(key.astype(np.int64), axis=0, return_index=True)

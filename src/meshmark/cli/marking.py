@@ -156,7 +156,8 @@ def _cmd_detect(args) -> int:
                   f"{det.false_positive_probability:.3g}")
             for r in det.regions:
                 if r.detected:
-                    kind = f"{r.kind}, mirrored" if r.mirrored else r.kind
+                    kind = ", ".join([r.kind] + ["mirrored"] * r.mirrored
+                                     + ["radius scan"] * r.scanned)
                     print(f"carrier {r.id} ({kind}): {r.n_vertices} vertices, correlation "
                           f"{r.correlation:.3f}, {r.erasures} erasures, p {r.p_value:.3g}, detected")
             return 0 if det.detected else 1

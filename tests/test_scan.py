@@ -1,0 +1,148 @@
+"""The radius scan (meshmark.scan): its sums against the carriers' own, and a marked carrier's
+radius found again from its mark alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from shapes import bumpy
+
+from meshmark.carriers import local_carrier, local_carrier_signs, mean_shift, tail_mean
+from meshmark.detection import budget_groups, search_for
+from meshmark.embedding import read_carrier
+from meshmark.histogram import embed_bits
+from meshmark.scan import (
+    MIN_ENERGY,
+    _energies,
+    _tail_means,
+    scan_radii,
+    scan_search,
+    scan_starts,
+)
+from meshmark.surface import geometry
+
+STRENGTH = 0.1
+
+
+@given(st.lists(st.tuples(st.floats(-10, 10), st.floats(0.01, 5)), min_size=2, max_size=300),
+       st.floats(0.0, 0.5), st.floats(0.0, 0.5))
+def test_tail_means_are_the_carriers_tail_means(pairs, q_lo, q_hi):
+    x = np.array([a for a, _ in pairs])
+    w = np.array([b for _, b in pairs])
+    lo, hi = _tail_means(x, w, q_lo, q_hi, np.empty(x.size, np.int64))
+    if x.max() == x.min():
+        assert lo == hi == x[0]
+        return
+    if q_lo > 0:
+        assert lo == pytest.approx(tail_mean(x, w, q_lo, False), rel=1e-9, abs=1e-9)
+    if q_hi > 0:
+        assert hi == pytest.approx(tail_mean(x, w, q_hi, True), rel=1e-9, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    V, F = bumpy(5, seed=5)
+    return V, F, geometry(V, F)
+
+
+def _shares(reading):
+    m = np.abs(reading.margin[~reading.erased])
+    return (m >= 0.9).mean(), (m >= 0.5).mean()
+
+
+def _kernel_energies(geom, Vr, c, R, n_bits):
+    lo, cell, dims, start, order = geom.grid
+    Vs, As, packed = geom.packed
+    VA = np.ascontiguousarray(geom.vector_area[order])
+    Vp = np.ascontiguousarray(Vr[order])
+    n = Vs.shape[0]
+    out = np.empty(4)
+    got = _energies(Vs, As, VA, Vp, lo, cell, dims, start, packed, np.asarray(c, float), float(R),
+                    0.7, n_bits, 5.0, STRENGTH, 0.02, 0.1, np.empty(n, np.int64), np.empty(n),
+                    np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n_bits),
+                    np.empty(n_bits), np.empty(n_bits), out)
+    return got, out
+
+
+def test_kernel_energies_are_those_of_the_carriers_own_reading(sphere):
+    # the scan's one-pass sums give the same shares of bins near a target as building the
+    # carrier (local_carrier) and reading it (read_bits), at both signs of the axis
+    V, F, geom = sphere
+    rng = np.random.default_rng(1)
+    W = V + rng.normal(scale=2e-3, size=V.shape)
+    starts = V[rng.choice(len(V), 6, replace=False)]
+    for R in (0.35, 0.5):
+        for c in mean_shift(geom, starts, R):
+            got, e = _kernel_energies(geom, W, c, R, 32)
+            cars = local_carrier_signs(geom, c, c, R)
+            reads = [read_carrier(W, car, 32, min_count=5, variant="mean", strength=STRENGTH)
+                     for car in cars]
+            assert got == min(int((~r.erased).sum()) for r in reads) > 0
+            for sign, r in enumerate(reads):
+                hi, mid = _shares(r)
+                assert e[sign] == pytest.approx(hi, abs=1e-12)
+                assert e[2 + sign] == pytest.approx(mid, abs=1e-12)
+
+
+def _mark_one(geom, V, c, R, bits, flip=False):
+    """V with the carrier B(c, R) (geometry of ``geom``) marked with ``bits``: its norms moved
+    radially from its origin by Cho's map."""
+    car = local_carrier(geom, c, c, R, flip=flip)
+    rho = car.norms(V)
+    new, _ = embed_bits(rho, bits, STRENGTH, rho_range=car.rho_range, weights=car.weights,
+                        guard=0.05)
+    u = (V[car.vertices] - car.origin) / rho[:, None]
+    W = V.copy()
+    W[car.vertices] += (new - rho)[:, None] * u
+    return W, car
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_scan_finds_a_marked_carriers_radius_and_sign_from_its_mark(sphere, flip):
+    # a carrier at a radius off the search's grid, marked alone: the scan, started from the grid's
+    # fixed points, finds its radius to 0.05 %, the sign it was marked at, and reads every bit
+    # the true carrier reads;
+    # the unmarked surface gives it nothing to read (no carrier reaches MIN_ENERGY)
+    V, F, geom = sphere
+    search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
+    D = geom.diagonal
+    R = 0.125 * 1.03 * D
+    c = mean_shift(geom, V[[123]], R)[0]
+    bits = np.random.default_rng(2).integers(0, 2, 32)
+    W, car = _mark_one(geom, V, c, R, bits, flip)
+    C0, r0 = scan_starts(geom, search, min_capacity=160)
+    assert len(C0) > 0 and not np.any(np.isclose(r0, R, rtol=1e-3))
+    cs, Rs, flipped, e = scan_radii(geom, W, search, n_bits=32, min_count=5, strength=STRENGTH,
+                                    min_capacity=160)
+    hit = np.flatnonzero(np.abs(Rs / R - 1) < 5e-4)
+    assert hit.size >= 1, (Rs / D, e)
+    i = hit[0]
+    assert np.linalg.norm(cs[i] - c) < 1e-3 * R and flipped[i] == flip and e[i] >= MIN_ENERGY
+    found = local_carrier(geom, cs[i], cs[i], float(Rs[i]), flip=bool(flipped[i]))
+    r = read_carrier(W, found, 32, min_count=5, variant="mean", strength=STRENGTH)
+    truth = read_carrier(W, car, 32, min_count=5, variant="mean", strength=STRENGTH)
+    assert np.array_equal(r.erased, truth.erased) and (~r.erased).sum() >= 24
+    assert np.array_equal(r.bits[~r.erased], bits[~r.erased])
+    assert len(scan_radii(geom, V, search, n_bits=32, min_count=5, strength=STRENGTH,
+                          min_capacity=160)[1]) == 0
+
+
+def test_the_scan_has_its_own_share_of_the_budget():
+    # scanned readings form one group with the share set aside for them; the other groups split
+    # the rest equally, and without a share every group present gets an equal part
+    class R:
+        def __init__(self, kind, reach=None, scanned=False):
+            self.kind, self.reach, self.scanned = kind, reach, scanned
+
+    regions = [R("global"), R("local", 1.0), R("local", 1.0), R("local", 1.0, True)]
+    labels, sizes, shares = budget_groups(regions, 0.1)
+    assert labels[-1] == ("scan", None) and sizes[("scan", None)] == 1
+    assert sizes[("local", 1.0)] == 2
+    assert shares == {("global", None): 0.45, ("local", 1.0): 0.45, ("scan", None): 0.1}
+    # set aside even when the scan did not run
+    _, _, shares = budget_groups(regions[:3], 0.1)
+    assert shares[("global", None)] == 0.45 and sum(shares.values()) == pytest.approx(1.0)
+    _, _, shares = budget_groups(regions[:3], 0.0)
+    assert shares == {("global", None): 0.5, ("local", 1.0): 0.5}
