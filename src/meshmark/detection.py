@@ -110,8 +110,9 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
 #: The share of the false-positive budget set aside for the radius scan's readings (method
 #: "local" and "joint" with ``Params.radius_scan``). Its readings are few — only carriers whose
 #: mark energy reaches :data:`meshmark.scan.MIN_ENERGY`, none on the unmarked crops measured —
-#: so a small share suffices: one reading at 10⁻⁷ needs 51 of 64 bits; the other groups' bar
-#: rises by ~0.003 of correlation for it.
+#: so a small share suffices: one reading at 10⁻⁷ needs a correlation of 0.63 (52 of 64 bits);
+#: the other groups' p-values must be 10 % lower, which leaves their 64-bit thresholds τ as they
+#: were (0.601 for the global carrier alone, 0.693 over 72 readings).
 SCAN_SHARE = 0.1
 #: The radius scan runs only when no reading of the pair search or the global carrier looks
 #: marked (:func:`reading_energy` below this): a whole marked carrier reads ≥ 0.95.
