@@ -221,7 +221,7 @@ def test_a_carrier_whose_partner_was_cut_is_found_by_the_radius_scan(marked):
     r = ext.regions[0]
     assert r.scanned and np.array_equal(r.bits[~r.erased], bits[~r.erased])
     det = detect_from(ext, bits, PARAMS)
-    assert det.detected and det.regions[0].scanned
+    assert det.detected and det.regions[0].scanned and det.to_dict()["regions"][0]["scanned"]
 
 
 def test_mesh_too_small_for_local_carriers_is_refused():
