@@ -335,3 +335,16 @@ def test_detect_says_when_the_margin_test_found_what_no_correlation_reached():
 
     assert "margin test" in _by_margins(det(True, 0.61))
     assert _by_margins(det(True, 0.8)) == "" and _by_margins(det(False, 0.61)) == ""
+
+
+@pytest.mark.parametrize("command", ["detect", "extract"])
+def test_no_radius_scan_turns_the_scan_off_and_nothing_else(command):
+    from meshmark.cli import build_parser
+    from meshmark.cli.common import _params
+
+    extra = ["--payload", "9f3a5c7e12b4d608"] if command == "detect" else []
+    parser = build_parser()
+    on = _params(parser.parse_args([command, "x.ply", *extra]))
+    off = _params(parser.parse_args([command, "x.ply", *extra, "--no-radius-scan"]))
+    assert on.radius_scan and not off.radius_scan
+    assert off.replace(radius_scan=True) == on

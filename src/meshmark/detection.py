@@ -17,6 +17,11 @@ false-positive correction of the decision (:func:`detect_from`): a suspect with 
 points would need a correlation of about 0.77 (88 % of 64 bits) in one carrier at a familywise rate
 of 10⁻⁶; reading only carriers that can hold the payload keeps it to tens (threshold ≈ 0.67–0.70
 at the local carriers' half of the budget, both signs read).
+
+A crop that cuts a carrier's partner ball but leaves its own whole loses the radius the pair gave.
+When nothing the pair search or the global carrier reads looks marked, :func:`read_scanned` adds
+the carriers the radius scan finds by their own mark (:mod:`meshmark.scan`): few, chosen without
+the key, with their own share of the budget (:data:`SCAN_SHARE`).
 """
 
 from __future__ import annotations
@@ -126,7 +131,7 @@ def scan_share(params: Params) -> float:
 
 def reading_energy(margin, erased) -> float:
     """A reading's mark energy, key-blind: the share of its read bins at ≥ 0.9 of the target
-    margin (0 with none read), as :func:`mark_energies`."""
+    margin (0 with none read); :func:`mark_energies` for many."""
     read = ~np.asarray(erased, dtype=bool)
     n = int(read.sum())
     return float((np.abs(np.asarray(margin))[read] >= 0.9).sum() / n) if n else 0.0
@@ -326,7 +331,7 @@ def budget_groups(regions, scan_share: float = 0.0) -> tuple[list, dict, dict]:
     of the budget whenever it is set aside (:attr:`Extraction.scan_share`), present or not, the
     other groups equal parts of the rest. Returns (each reading's group, readings per group, each
     group's share of the budget)."""
-    labels = [("scan", None) if getattr(r, "scanned", False)
+    labels = [("scan", None) if r.scanned
               else ("local", r.reach) if r.kind == "local" else (r.kind, None) for r in regions]
     sizes: dict = {}
     for g in labels:
@@ -448,10 +453,7 @@ def mark_energies(regions) -> np.ndarray:
     """Per reading, the share of read bins at ≥ 0.9 of the target margin (0 with none read). The
     embedding puts every bin there; unmarked carriers, measured on a 10k-vertex bumpy sphere (32
     bits, 850 carriers), reach at most 0.86."""
-    read = ~np.stack([r.erased for r in regions])
-    high = (np.abs(np.stack([r.margin for r in regions])) >= 0.9) & read
-    n_read = read.sum(axis=1)
-    return np.where(n_read > 0, high.sum(axis=1) / np.maximum(n_read, 1), 0.0)
+    return np.array([reading_energy(r.margin, r.erased) for r in regions])
 
 
 def _consensus(regions, n_bits: int, always=()) -> dict:

@@ -5,7 +5,8 @@ payload the registry issued under that key is scored against the reading as
 :func:`meshmark.detection.detect_from` would score it alone: the best carrier's correlation (eq. 15)
 and the exact chance that an unmarked mesh scores as well (eq. 15's tail, or under a key the margin
 test's, whichever is smaller, doubled), corrected for the carriers read (the budget shared by the
-global carrier and each reach's local carriers, :func:`meshmark.detection.budget_groups`). Testing M
+global carrier, each reach's local carriers and the radius scan,
+:func:`meshmark.detection.budget_groups`). Testing M
 registered payloads is M more chances for a false match, so each payload's probability is corrected
 once more for M; a recipient is identified when the best payload's corrected probability is at most
 the false-positive rate (1e-6 by default). Issued payloads are at least a quarter of their bits

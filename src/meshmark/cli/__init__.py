@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", metavar="IN")
     _add_mark_options(p, payload=False)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--no-radius-scan", action="store_true",
+                   help="skip the radius scan for carriers whose partner a crop cut (faster on "
+                        "unmarked meshes; see Params.radius_scan)")
     p.set_defaults(func=_cmd_extract)
 
     p = sub.add_parser("detect", help="is this payload in the mesh? exit 0 yes, 1 no, 2 error")
@@ -134,6 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write a self-contained HTML evidence report (3D view, renders, table)")
     _add_mark_options(p, payload=True)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--no-radius-scan", action="store_true",
+                   help="skip the radius scan for carriers whose partner a crop cut (faster on "
+                        "unmarked meshes; see Params.radius_scan)")
     p.set_defaults(func=_cmd_detect)
 
     p = sub.add_parser("info", help="mesh statistics: counts, components, boundaries, genus")

@@ -49,6 +49,8 @@ def _params(args, **extra):
         changes["max_rms"] = args.max_rms
     if getattr(args, "tangent_cost", None) is not None:
         changes["tangent_cost"] = args.tangent_cost
+    if getattr(args, "no_radius_scan", False):
+        changes["radius_scan"] = False
     changes.update(extra)
     return Params(**changes)
 
