@@ -146,3 +146,12 @@ def test_the_scan_has_its_own_share_of_the_budget():
     assert shares[("global", None)] == 0.45 and sum(shares.values()) == pytest.approx(1.0)
     _, _, shares = budget_groups(regions[:3], 0.0)
     assert shares == {("global", None): 0.5, ("local", 1.0): 0.5}
+
+
+def test_only_the_carrier_methods_set_a_share_aside_and_only_when_scanning():
+    from meshmark.detection import SCAN_SHARE, scan_share
+    from meshmark.params import Params
+
+    assert scan_share(Params()) == scan_share(Params(method="local")) == SCAN_SHARE > 0
+    assert scan_share(Params(method="global")) == scan_share(Params(method="salient")) == 0
+    assert scan_share(Params(radius_scan=False)) == 0
