@@ -103,8 +103,7 @@ def _mark_one(geom, V, c, R, bits, flip=False):
 def test_scan_finds_a_marked_carriers_radius_and_sign_from_its_mark(sphere, flip):
     # a carrier at a radius off the search's grid, marked alone: the scan, started from the grid's
     # fixed points, finds its radius to 0.05 %, the sign it was marked at, and reads every bit
-    # the true carrier reads;
-    # the unmarked surface gives it nothing to read (no carrier reaches MIN_ENERGY)
+    # the true carrier reads
     V, F, geom = sphere
     search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
     D = geom.diagonal
@@ -125,6 +124,11 @@ def test_scan_finds_a_marked_carriers_radius_and_sign_from_its_mark(sphere, flip
     truth = read_carrier(W, car, 32, min_count=5, variant="mean", strength=STRENGTH)
     assert np.array_equal(r.erased, truth.erased) and (~r.erased).sum() >= 24
     assert np.array_equal(r.bits[~r.erased], bits[~r.erased])
+
+
+def test_the_unmarked_surface_gives_the_scan_nothing_to_read(sphere):
+    V, F, geom = sphere
+    search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
     assert len(scan_radii(geom, V, search, n_bits=32, min_count=5, strength=STRENGTH,
                           min_capacity=160)[1]) == 0
 
