@@ -28,6 +28,8 @@ functions themselves.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from numba import njit, prange
 
@@ -300,8 +302,6 @@ def scan_search(search: LocalSearch, band: tuple[float, float]) -> LocalSearch:
     """The radii the scan covers: from the embedder's band's bottom (× the suspect's diagonal: a
     crop only shrinks the diagonal, so a carrier's radius relative to it only grows) to the pair
     search's top (1.7 × the band's top, a 50 % cut)."""
-    from dataclasses import replace
-
     return replace(search, radius_min=float(band[0]))
 
 
@@ -361,6 +361,7 @@ def scan_radii(geom: Geometry, V, search: LocalSearch, *, n_bits: int, min_count
                           np.ascontiguousarray(C0), r0, factors, float(search.taper_start),
                           int(n_bits), float(min_count), float(strength), float(q_lo),
                           float(1.0 - q_hi), MIN_READ, FINE_STEP, n_fine, PEAKS)
+    # (the scores carry 1e-3 × the coarse share as a tie-break between equal fine shares)
     keep = np.flatnonzero((R > 0) & (e >= min_energy))
     # the followed fixed point converged at the chosen radius (what the carrier is built from)
     for i in keep:
