@@ -52,6 +52,7 @@ run crop-mixed-guard python benchmarks/bench_crop.py --cuts 20 --method joint --
 run crop-reach2 python benchmarks/bench_crop.py --cuts 10 --method joint --set local_reach=2
 run crop-mixed python benchmarks/bench_crop.py --cuts 10 --method joint --set local_reach=2,1
 run orientation python benchmarks/bench_orientation.py --cuts 5
+run scan python benchmarks/bench_scan.py
 run affine python benchmarks/bench_affine.py
 run crop-then-noise-0.1 python benchmarks/bench_crop.py --cuts 5 --method joint --then noise:0.1
 run crop-then-simplify-30 python benchmarks/bench_crop.py --cuts 5 --method joint --then simplify:30

@@ -167,14 +167,22 @@ def test_both_signs_of_the_axis_are_carriers_mirrored():
             assert a.rho_range == b.rho_range
 
 
-def test_detected_after_a_crop_that_keeps_one_carrier_whole(marked):
+@pytest.fixture(scope="module")
+def first_carrier(marked):
+    """The analysis-surface geometry of the marked mesh and the carrier spec the blind search
+    finds at the first reported carrier."""
     V, F, W, bits, report = marked
-    # cut 25 % of the area on the side facing away from the first carrier and its partner: both
-    # balls stay whole, so the carrier is exactly as embedded (the point of local carriers)
-    g = geometry(analysis_surface(W, F), F)
     found = read_local(W, F, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1)
     rep = report.regions[0]
     spec = min(found, key=lambda f: np.linalg.norm(f.spec.centre - np.array(rep.centre))).spec
+    return geometry(analysis_surface(W, F), F), spec
+
+
+def test_detected_after_a_crop_that_keeps_one_carrier_whole(marked, first_carrier):
+    V, F, W, bits, report = marked
+    # cut 25 % of the area on the side facing away from the first carrier and its partner: both
+    # balls stay whole, so the carrier is exactly as embedded (the point of local carriers)
+    g, spec = first_carrier
     mid = 0.5 * (spec.centre + spec.partner)
     direction = -mid / np.linalg.norm(mid)
     W2, F2, vmap = attacks.crop_plane(W, F, 0.25, direction=direction, return_map=True)
@@ -188,15 +196,12 @@ def test_detected_after_a_crop_that_keeps_one_carrier_whole(marked):
     assert not detect_arrays(V2, G2, bits, key=KEY, params=PARAMS).detected
 
 
-def test_a_carrier_whose_partner_was_cut_is_found_by_the_radius_scan(marked):
+def test_a_carrier_whose_partner_was_cut_is_found_by_the_radius_scan(marked, first_carrier):
     # cut just beyond a marked carrier's own ball, through its partner's: the pair search cannot
     # find it (its radius came from the partner), the radius scan finds it from its mark, at the
     # sign it was marked, and it reads every bit
     V, F, W, bits, report = marked
-    g = geometry(analysis_surface(W, F), F)
-    found = read_local(W, F, 32, search_for(PARAMS.local_band), min_count=5, strength=0.1)
-    rep = report.regions[0]
-    spec = min(found, key=lambda f: np.linalg.norm(f.spec.centre - np.array(rep.centre))).spec
+    g, spec = first_carrier
     c, R = spec.centre, spec.radius
     d = (spec.partner - c) / np.linalg.norm(spec.partner - c)
     keep = np.all((W[F] - c) @ d <= 1.1 * R, axis=1)

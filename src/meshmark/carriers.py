@@ -91,6 +91,33 @@ def _cell_range(lo, cell, dims, c, R):
 
 
 @njit(cache=True)
+def _tapered_members(V, lo, cell, dims, start, order, c, R, inner, idx, tap):
+    """The vertices of B(c, R) with a positive rim taper, in grid order, written into the scratch
+    arrays ``idx`` and ``tap`` (their taper); returns how many."""
+    i0, i1, j0, j1, k0, k1 = _cell_range(lo, cell, dims, c, R)
+    R2 = R * R
+    m = 0
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            base = (i * dims[1] + j) * dims[2]
+            for q in range(base + k0, base + k1 + 1):
+                for t in range(start[q], start[q + 1]):
+                    v = order[t]
+                    dx = V[v, 0] - c[0]
+                    dy = V[v, 1] - c[1]
+                    dz = V[v, 2] - c[2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 >= R2:
+                        continue
+                    tp = _taper(np.sqrt(d2) / R, inner)
+                    if tp > 0.0:
+                        idx[m] = v
+                        tap[m] = tp
+                        m += 1
+    return m
+
+
+@njit(cache=True)
 def _ball_moments(V, area, lo, cell, dims, start, order, c, R, inner):
     """Σw, Σw·v of the tapered ball B(c, R) (w = area × taper(|v − c| / R))."""
     sw = 0.0

@@ -33,7 +33,7 @@ from dataclasses import replace
 import numpy as np
 from numba import njit, prange
 
-from meshmark.carriers import _cell_range, _shift, _taper, ball_capacities, mean_shift
+from meshmark.carriers import _shift, _tapered_members, ball_capacities, mean_shift
 from meshmark.search import LocalSearch, _dedupe_points, _voxel_starts, proxy_geometry
 from meshmark.surface import Geometry
 
@@ -122,34 +122,16 @@ def _energies(Va, A, VA, Vr, lo, cell, dims, start, order, c, R, inner, n_bits, 
     """Mark energies of the carrier ``B(c, R)`` at both signs of its axis: ``out[s]`` the share of
     readable bins at |margin| ≥ 0.9, ``out[2 + s]`` at ≥ 0.5 (s = 0 the winding's sign, 1 the
     flipped). Returns the fewer of the two signs' readable bins (0 if the carrier is empty)."""
-    i0, i1, j0, j1, k0, k1 = _cell_range(lo, cell, dims, c, R)
-    R2 = R * R
-    m = 0
+    m = _tapered_members(Va, lo, cell, dims, start, order, c, R, inner, idx, tap)
     nx = 0.0
     ny = 0.0
     nz = 0.0
-    for i in range(i0, i1 + 1):
-        for j in range(j0, j1 + 1):
-            base = (i * dims[1] + j) * dims[2]
-            for q in range(base + k0, base + k1 + 1):
-                for t in range(start[q], start[q + 1]):
-                    v = order[t]
-                    dx = Va[v, 0] - c[0]
-                    dy = Va[v, 1] - c[1]
-                    dz = Va[v, 2] - c[2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 >= R2:
-                        continue
-                    tp = _taper(np.sqrt(d2) / R, inner)
-                    if tp <= 0.0:
-                        continue
-                    idx[m] = v
-                    tap[m] = tp
-                    w[m] = A[v] * tp
-                    m += 1
-                    nx += tp * VA[v, 0]
-                    ny += tp * VA[v, 1]
-                    nz += tp * VA[v, 2]
+    for t in range(m):
+        v = idx[t]
+        w[t] = A[v] * tap[t]
+        nx += tap[t] * VA[v, 0]
+        ny += tap[t] * VA[v, 1]
+        nz += tap[t] * VA[v, 2]
     out[:] = 0.0
     length = np.sqrt(nx * nx + ny * ny + nz * nz)
     if m < 2 or length <= 0.0:
