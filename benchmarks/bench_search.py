@@ -11,7 +11,7 @@ with the default method's search (``detection.search_for(Params().local_band)``)
   (centre and radius within 1e-5 of the diagonal);
 * the embedder's choice (``choose_carriers``, the default method's settings) on the proxy search's
   pairs: the carriers taken as a maximum independent set (the default) and greedily in radius order
-  (``_most_separated`` with no branch budget).
+  (``most_separated`` with no branch budget).
 """
 
 from __future__ import annotations

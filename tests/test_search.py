@@ -15,9 +15,9 @@ from meshmark.carriers import ball, local_carrier, mean_shift
 from meshmark.detection import search_for
 from meshmark.search import (
     LocalSearch,
-    _most_separated,
     choose_carriers,
     find_pairs,
+    most_separated,
     pair_stability,
     proxy_geometry,
     readable_floor,
@@ -246,7 +246,7 @@ def test_most_separated_is_a_maximum_independent_set(seed):
     A = rng.random((n, n)) < rng.uniform(0.1, 0.7)
     conflict = np.triu(A, 1)
     conflict = conflict | conflict.T
-    sel = _most_separated(conflict)
+    sel = most_separated(conflict)
     assert not conflict[np.ix_(sel, sel)].any()
     assert sel.size == _brute_most_separated(conflict)
     assert np.all(np.diff(sel) > 0)
@@ -257,10 +257,10 @@ def test_most_separated_prefers_the_first_among_equals_and_beats_greedy():
     path = np.zeros((4, 4), bool)
     for a in range(3):
         path[a, a + 1] = path[a + 1, a] = True
-    assert _most_separated(path).tolist() == [0, 2]
+    assert most_separated(path).tolist() == [0, 2]
     # a star with its centre first: greedy takes the centre alone, the best is the 4 leaves
     star = np.zeros((5, 5), bool)
     star[0, 1:] = star[1:, 0] = True
-    assert _most_separated(star).tolist() == [1, 2, 3, 4]
+    assert most_separated(star).tolist() == [1, 2, 3, 4]
     # out of budget: the greedy answer, still conflict-free
-    assert _most_separated(star, budget=0).tolist() == [0]
+    assert most_separated(star, budget=0).tolist() == [0]

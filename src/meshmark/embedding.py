@@ -78,7 +78,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meshmark.carriers import Carrier, local_carrier, pair_fixed_point
+from meshmark.carriers import Carrier, local_carrier, mean_shift, pair_fixed_point
 from meshmark.histogram import BinReading, embed_bits, read_bits
 from meshmark.mesh import component_labels
 from meshmark.smoothing import Smoother, analysis_surface
@@ -98,18 +98,30 @@ GLOBAL_STEPS = 8
 class CarrierSpec:
     """Where a local carrier is, in a form that can be found again after the mesh moves: its pair
     fixed point ``(c, c', R)``, and the reach its bins are read over (× R,
-    :func:`meshmark.carriers.local_carrier`)."""
+    :func:`meshmark.carriers.local_carrier`). ``paired`` False: an *unpaired* carrier, a mean-shift
+    fixed point ``c`` of ``B(c, R)`` at a radius R the embedder chose, which only the radius scan
+    finds again (:mod:`meshmark.scan`; ``partner`` is then ``centre``)."""
 
     centre: np.ndarray
     partner: np.ndarray
     radius: float
     reach: float = 1.0
+    paired: bool = True
 
 
 def measure(geom: Geometry, spec: CarrierSpec, *, gamma: float, beta: float, taper_start: float,
             range_quantiles) -> tuple[Carrier | None, CarrierSpec]:
     """The carrier ``spec`` describes, measured on ``geom`` (the pair fixed point re-solved from the
-    spec's, as the extractor would find it). Returns ``(None, spec)`` when the pair is lost."""
+    spec's, as the extractor would find it; an unpaired carrier's mean-shift fixed point re-solved
+    at its radius, as the radius scan converges it). Returns ``(None, spec)`` when it is lost."""
+    if not spec.paired:
+        c = mean_shift(geom, spec.centre[None], spec.radius, taper_start=taper_start, tol=1e-12,
+                       iters=1000)[0]
+        if not np.all(np.isfinite(c)):
+            return None, spec
+        car = local_carrier(geom, c, c, spec.radius, taper_start=taper_start,
+                            range_quantiles=range_quantiles)
+        return car, CarrierSpec(c, c, spec.radius, 1.0, paired=False)
     # Newton from the previous fixed point, nearby (as the extractor finishes a proxy pair, with
     # two plain shifts first): plain shifts alone crawl there, 20 of them cost 4× the solve
     c, p, R, ok = pair_fixed_point(geom, spec.centre, spec.partner, gamma=gamma, beta=beta,
@@ -470,6 +482,7 @@ class RegionReport:
     centre: tuple | None = None   # local carriers: the mean-shift centre and radius
     radius: float | None = None
     reach: float | None = None    # local carriers: the reading ball, × radius (Params.local_reach)
+    paired: bool | None = None    # local carriers: False if only the radius scan finds it
 
 
 @dataclass(frozen=True)

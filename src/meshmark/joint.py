@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, ball_capacities
+from meshmark.carriers import Carrier, ball_capacities, local_carrier, mean_shift
 from meshmark.detection import (
     MIN_DETECTABLE_BITS,
     SCAN_WHEN_BELOW,
@@ -37,13 +37,14 @@ from meshmark.detection import (
 )
 from meshmark.embedding import CarrierSpec, EmbedReport, RegionReport, embed_local
 from meshmark.errors import MeshmarkError
+from meshmark.histogram import bin_of, effective_counts
 from meshmark.mesh import surface_diagonal
 from meshmark.params import Params
 from meshmark.payload import to_hex
 from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
 from meshmark.regions import Progress, global_region
 from meshmark.scan import scan_search
-from meshmark.search import choose_carriers, find_pairs, readable_floor
+from meshmark.search import choose_carriers, find_pairs, most_separated, readable_floor
 from meshmark.smoothing import Smoother, analysis_surface
 from meshmark.surface import geometry
 
@@ -91,6 +92,85 @@ def _global_measure(F, params: Params):
 #: (measured, HD / diagonal: elephant_12471v 0.39 %, fandisk 0.49 %); a compromise (ε = 0.2)
 #: gives 0.28 % on both, and the local carriers then need more steps to converge.
 _JOINT_STEPS = {"eps": 0.2, "max_steps": 24}
+
+
+#: Jittered restarts of an unpaired carrier's mean shift (× its radius), and the share of them that
+#: must come back to it (as :func:`meshmark.search.pair_stability` asks of a pair).
+UNPAIRED_JITTER = 0.3
+UNPAIRED_STABILITY = 0.875
+
+
+def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
+                     progress: Progress = None) -> list[CarrierSpec]:
+    """Unpaired carriers to mark beside the pair carriers ``specs`` (:class:`CarrierSpec` with
+    ``paired`` False): mean-shift fixed points ``c`` of ``B(c, r)`` at the radii ``r`` of the radius
+    scan's grid within the band — the modes the scan follows (:func:`meshmark.scan.scan_starts`) —
+    that come back from jittered restarts, hold the payload with the same margins as a pair
+    carrier, and keep ``local_separation`` × the smaller radius from every carrier chosen; the
+    most such, smallest radius first.
+
+    Why: a pair carrier needs a crop to leave two balls whole, its own and its partner's, and
+    stable pair fixed points are few (3–6 per shared mesh in the band). The radius scan finds a
+    carrier from its own ball alone, by its mark energy, at any radius; so any stable mode can
+    carry the payload. Measured before building (docs/crop-carriers.md "Unpaired carriers"): on
+    the crop benchmark's crops, whether some marked carrier's own ball survives whole predicts
+    detection on every mesh; with unpaired carriers added (2–9 per mesh) that is so for 14–20 of
+    20 50 % cuts on every mesh (pair carriers alone: 5–20)."""
+    from meshmark.scan import scan_starts
+
+    D = geom.diagonal
+    lo, hi = (x * D for x in params.local_band)
+    search = scan_search(search_for(params.local_band, params.reaches), params.local_band)
+    need = 1.1 * params.min_capacity   # the pair carriers' margin over what the extractor needs
+    C, r = scan_starts(geom, search, min_capacity=need)
+    n_modes = len(C)
+    take = (r >= lo * (1 - 1e-9)) & (r < hi)
+    C, r = C[take], r[take]
+    if len(C) == 0:
+        return []
+    if progress:
+        progress(f"checking {len(C)} unpaired candidates")
+    cap, _ = ball_capacities(geom, C, r, taper_start=search.taper_start)
+    keep = cap >= need
+    C, r = C[keep], r[keep]
+    # restarts: each mode from points UNPAIRED_JITTER·r away in random directions
+    rng = np.random.default_rng(0)
+    trials = 8
+    u = rng.normal(size=(len(C), trials, 3))
+    u /= np.linalg.norm(u, axis=2)[..., None]
+    back = np.zeros(len(C))
+    for i in range(len(C)):
+        ends = mean_shift(geom, C[i] + UNPAIRED_JITTER * r[i] * u[i], float(r[i]),
+                          taper_start=search.taper_start, tol=1e-9, iters=300)
+        back[i] = np.mean(np.linalg.norm(ends - C[i], axis=1) < 1e-4 * r[i])
+    keep = back >= UNPAIRED_STABILITY
+    C, r = C[keep], r[keep]
+    # readable bins: detected alone among every mode the scan may read, at the scan's share
+    floor = readable_floor(2 * n_modes, params.n_bits,
+                           params.false_positive_rate * scan_share(params))
+    ok = []
+    for i in range(len(C)):
+        car = local_carrier(geom, C[i], C[i], float(r[i]), taper_start=search.taper_start,
+                            range_quantiles=params.range_quantiles)
+        index, _ = bin_of(car.norms(geom.V), *car.rho_range, params.n_bits)
+        ok.append(int((effective_counts(index, car.weights, params.n_bits)
+                       >= 1.1 * params.min_bin_count).sum()) >= floor)
+    C, r = C[np.asarray(ok, bool)], r[np.asarray(ok, bool)]
+    # clear of the pair carriers (reading radii), then the most of them, smallest first
+    sep = params.local_separation
+    if specs:
+        pc = np.array([s.centre for s in specs])
+        pr = np.array([s.radius * s.reach for s in specs])
+        d = np.linalg.norm(C[:, None] - pc[None], axis=2)
+        clear = ~(d <= sep * np.minimum(r[:, None], pr[None])).any(axis=1)
+        C, r = C[clear], r[clear]
+    order = np.argsort(r, kind="stable")
+    C, r = C[order], r[order]
+    d = np.linalg.norm(C[:, None] - C[None], axis=2)
+    conflict = d <= sep * np.minimum(r[:, None], r[None])
+    np.fill_diagonal(conflict, False)
+    return [CarrierSpec(C[i], C[i], float(r[i]), 1.0, paired=False)
+            for i in most_separated(conflict)]
 
 
 def _prefixed(progress: Progress, prefix: str):
@@ -164,6 +244,9 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         if progress:
             progress("finding local carriers")
         specs = _choose_local(geom, params, progress)
+        if params.unpaired_carriers and scan_share(params):
+            specs += _choose_unpaired(geom, params, specs, _prefixed(progress,
+                                                                     "finding local carriers"))
     else:
         specs = list(chosen)
     lo = params.local_band[0]
@@ -200,6 +283,12 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
             progress("verifying with the blind extractor")
         found = _read_local(marked, F, params, geom=res.geom,
                             progress=_prefixed(progress, "verifying with the blind extractor"))
+        if any(not s.paired for s in res.specs):
+            # unpaired carriers are found by the radius scan alone: run it as the extractor does
+            # on a crop that took every pair (its readings in their own budget group)
+            if progress:
+                progress("verifying with the blind extractor: scanning radii")
+            found = found + _read_scanned(marked, F, params, res.geom)
         ext = local_extraction(found, key, params)
         glob = extract_global(marked, F, key, params) if with_global else None
         if glob is not None:
@@ -218,8 +307,9 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         tol = 1e-6 * geom.diagonal
         for spec in res.specs:
             # the embedder marks the winding's sign (the extractor reads both)
-            j = next((j for j, f in enumerate(found)
-                      if not f.mirrored and same_carrier(f.spec, spec, tol)), None)
+            j = next((j for j, f in enumerate(found) if not f.mirrored and (
+                same_carrier(f.spec, spec, tol) if spec.paired else
+                f.scanned and _same_unpaired(f.spec, spec))), None)
             if j is None:
                 continue  # the blind search does not find it: not reported
             r = found[j].reading
@@ -230,7 +320,8 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
                 id=len(reports), seed_vertex=-1, n_vertices=found[j].n_vertices, marked=True,
                 bits_read_back=int((~r.erased & (r.bits == bin_bits)).sum()), erasures=r.n_erasures,
                 errors=0, kind="local", centre=tuple(map(float, found[j].spec.centre)),
-                radius=float(found[j].spec.radius), reach=float(found[j].spec.reach)))
+                radius=float(found[j].spec.radius), reach=float(found[j].spec.reach),
+                paired=spec.paired))
         return res, marked, reports, global_found
 
     res, marked, reports, global_found = attempt(specs)
@@ -296,12 +387,27 @@ def _read_found(V, F, params: Params, energies=(), progress: Progress = None
         return found
     if progress:
         progress("scanning radii for carriers whose partner was cut")
+    return found + _read_scanned(V, F, params, geom)
+
+
+def _read_scanned(V, F, params: Params, geom) -> list[LocalReading]:
+    """The radius scan's readings with ``params`` (:func:`meshmark.detection.read_scanned`)."""
     search = scan_search(search_for(params.local_band, params.reaches), params.local_band)
-    return found + read_scanned(V, F, params.n_bits, search,
-                                min_count=params.min_bin_count, variant=params.variant,
-                                strength=params.carrier_strength,
-                                range_quantiles=params.range_quantiles,
-                                min_capacity=params.min_capacity, geom=geom)
+    return read_scanned(V, F, params.n_bits, search, min_count=params.min_bin_count,
+                        variant=params.variant, strength=params.carrier_strength,
+                        range_quantiles=params.range_quantiles,
+                        min_capacity=params.min_capacity, geom=geom)
+
+
+#: An unpaired carrier is the one the scan found when their centres and radii agree to this × its
+#: radius (the scan refines the radius in steps of 0.025 %, scan.FINE_STEP)
+UNPAIRED_MATCH = 1e-3
+
+
+def _same_unpaired(found: CarrierSpec, spec: CarrierSpec) -> bool:
+    tol = UNPAIRED_MATCH * spec.radius
+    return bool(np.linalg.norm(found.centre - spec.centre) < tol
+                and abs(found.radius - spec.radius) < tol)
 
 
 def extract_global(V, F, key, params: Params) -> Extraction:

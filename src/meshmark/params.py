@@ -157,6 +157,11 @@ class Params:
         with its own share of the false-positive budget
         (:data:`meshmark.detection.SCAN_SHARE`). Only the extractor uses it. False: the pair
         search alone, the whole budget to its readings.
+    unpaired_carriers : methods local and joint, with ``radius_scan``: besides the pair carriers the
+        embedder marks stable mean-shift modes at radii of its own choice, which only the radius
+        scan finds again (a crop need leave only their own ball whole;
+        :func:`meshmark.joint._choose_unpaired`, docs/crop-carriers.md "Unpaired carriers").
+        Only the embedder uses it.
     """
 
     method: str = "joint"
@@ -190,6 +195,7 @@ class Params:
     tangent_cost: float | None = None
     bin_guard: float = 0.05
     radius_scan: bool = True
+    unpaired_carriers: bool = True
 
     def __post_init__(self):
         for name, allowed in (("method", METHODS), ("variant", VARIANTS), ("centre", CENTRES),

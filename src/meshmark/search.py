@@ -349,7 +349,7 @@ def choose_carriers(geom: Geometry, c, p, R, search: LocalSearch = LocalSearch()
     dist = np.linalg.norm(c[cand][:, None] - c[cand][None], axis=2)
     conflict = dist <= separation * np.minimum(R[cand][:, None], R[cand][None])
     np.fill_diagonal(conflict, False)
-    return cand[_most_separated(conflict)]
+    return cand[most_separated(conflict)]
 
 
 def readable_floor(n_readings: int, n_bits: int, false_positive_rate: float,
@@ -363,7 +363,7 @@ def readable_floor(n_readings: int, n_bits: int, false_positive_rate: float,
     return min(need, n_bits)
 
 
-def _most_separated(conflict: np.ndarray, budget: int = 20000) -> np.ndarray:
+def most_separated(conflict: np.ndarray, budget: int = 20000) -> np.ndarray:
     """The largest set of candidates no two of which conflict (a maximum independent set), the
     first in candidate order among equals; greedy in that order if the exact search would take
     more than ``budget`` branches. More carriers is what a crop needs most: one that leaves any
