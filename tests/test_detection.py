@@ -229,6 +229,54 @@ def test_a_carrier_whose_partner_was_cut_is_found_by_the_radius_scan(marked, fir
     assert det.detected and det.regions[0].scanned and det.to_dict()["regions"][0]["scanned"]
 
 
+@pytest.fixture(scope="module")
+def elongated():
+    """A bumpy sphere stretched 2× along x, marked: its pair carriers leave room for unpaired
+    ones (on the round sphere the four pair carriers cover every stable mode)."""
+    V, F = bumpy(5, seed=5)
+    V = V * np.array([2.0, 1.0, 1.0])
+    bits = np.random.default_rng(7).integers(0, 2, 32)
+    W, report = embed_arrays(V, F, bits, key=KEY, params=PARAMS)
+    return V, F, W, bits, report
+
+
+def test_unpaired_carriers_are_marked_and_found_by_the_radius_scan_alone(elongated):
+    # besides its pair carriers the embedder marks mean-shift modes at radii of its own choice
+    # (Params.unpaired_carriers): the pair search cannot find them, the radius scan can, from
+    # their own ball alone
+    V, F, W, bits, report = elongated
+    unpaired = [r for r in report.regions if r.paired is False]
+    assert unpaired and all(r.errors == 0 and r.kind == "local" for r in unpaired)
+    assert any(r.paired for r in report.regions)
+    band = PARAMS.local_band
+    pairs = read_local(W, F, 32, search_for(band), min_count=5, strength=0.1, min_capacity=160)
+    for rep in unpaired:
+        c, R = np.array(rep.centre), rep.radius
+        assert not any(np.linalg.norm(f.spec.centre - c) < 1e-2 * R
+                       and abs(f.spec.radius / R - 1) < 1e-2 for f in pairs)
+    # keep a cap just beyond the first one's ball: the scan finds it and reads every bit
+    rep = unpaired[0]
+    c, R = np.array(rep.centre), rep.radius
+    n = c / np.linalg.norm(c)
+    keep = np.all((W[F] - c) @ n >= -1.1 * R, axis=1)
+    W2, F2, vmap = attacks._keep_faces(W, F, keep)
+    kept = np.zeros(len(W), bool)
+    kept[vmap] = True
+    assert kept[ball(geometry(analysis_surface(W, F), F), c, R)].all()
+    scanned = read_scanned(W2, F2, 32, scan_search(search_for(band), band), min_count=5,
+                           strength=0.1, min_capacity=160)
+    hit = [f for f in scanned if np.linalg.norm(f.spec.centre - c) < 2e-3 * R
+           and abs(f.spec.radius / R - 1) < 2e-3]
+    assert hit and not hit[0].mirrored
+    ext = local_extraction(hit[:1], KEY, PARAMS)
+    r = ext.regions[0]
+    assert np.array_equal(r.bits[~r.erased], bits[~r.erased])
+    assert detect_from(ext, bits, PARAMS).detected
+    assert detect_arrays(W2, F2, bits, key=KEY, params=PARAMS).detected
+    V2, G2, _ = attacks._keep_faces(V, F, keep)
+    assert not detect_arrays(V2, G2, bits, key=KEY, params=PARAMS).detected
+
+
 def test_mesh_too_small_for_local_carriers_is_refused():
     m = trimesh.creation.icosphere(subdivisions=2)  # 162 vertices: no carrier holds 64 × 5
     V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from shapes import bumpy
 
+from meshmark.carriers import mean_shift
 from meshmark.embedding import (
     CarrierSpec,
     clip_slides,
@@ -158,3 +159,17 @@ def test_embed_local_reads_back_every_bin_of_every_kept_carrier():
     # local carriers move radially whatever the tangent cost (it turns the global carrier's moves)
     again = embed_local(V, F, bits, specs, strength=0.1, min_count=5, tangent_cost=0.1)
     np.testing.assert_array_equal(again.V, res.V)
+
+
+def test_an_unpaired_carrier_is_measured_at_its_own_radius(mesh_and_pairs):
+    V, F, g, c, p, R = mesh_and_pairs
+    r = float(R[0])
+    spec = CarrierSpec(c[0] + 0.05 * r, c[0] + 0.05 * r, r, paired=False)
+    car, again = measure(g, spec, **KW)
+    # the mean-shift fixed point of B(c, r), re-solved from the spec's centre, at the same radius
+    assert not again.paired and again.radius == r
+    np.testing.assert_array_equal(again.partner, again.centre)
+    shifted = mean_shift(g, again.centre[None], r, iters=1)[0]
+    assert np.linalg.norm(shifted - again.centre) < 1e-9 * r
+    np.testing.assert_array_equal(car.centre, again.centre)
+    assert car.radius == r and car.vertices.size > 0

@@ -123,7 +123,6 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
     search = scan_search(search_for(params.local_band, params.reaches), params.local_band)
     need = 1.1 * params.min_capacity   # the pair carriers' margin over what the extractor needs
     C, r = scan_starts(geom, search, min_capacity=need)
-    n_modes = len(C)
     take = (r >= lo * (1 - 1e-9)) & (r < hi)
     C, r = C[take], r[take]
     if len(C) == 0:
@@ -145,8 +144,10 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
         back[i] = np.mean(np.linalg.norm(ends - C[i], axis=1) < 1e-4 * r[i])
     keep = back >= UNPAIRED_STABILITY
     C, r = C[keep], r[keep]
-    # readable bins: detected alone among every mode the scan may read, at the scan's share
-    floor = readable_floor(2 * n_modes, params.n_bits,
+    # readable bins: detected alone among the scan's readings, at its share of the budget (the
+    # scan reads a carrier only at its energy's sign and only when the energy says marked: on a
+    # crop about the marked carriers left whole; counted here as twice every candidate)
+    floor = readable_floor(2 * (len(specs) + len(C)), params.n_bits,
                            params.false_positive_rate * scan_share(params))
     ok = []
     for i in range(len(C)):
