@@ -82,6 +82,9 @@ def _cmd_embed(args) -> int:
         status = "all bits read back" if report.all_bits_read_back else "SOME BITS NOT READ BACK"
         unit = {"local": "local carriers", "joint": "carriers (global and local)"}.get(
             report.method, "regions")
+        unpaired = sum(r.paired is False for r in report.regions)
+        if unpaired:   # found again by the radius scan alone (docs/crop-carriers.md)
+            unit = unit.rstrip(")") + (", " if unit.endswith(")") else " (") + f"{unpaired} unpaired)"
         print(f"marked {report.n_marked_regions}/{report.n_regions} {unit} of {src.name} "
               f"({status}); max displacement {report.max_displacement:.3g} "
               f"({100 * report.max_displacement / report.bbox_diagonal:.3f} % of the diagonal"
