@@ -13,6 +13,7 @@ from meshmark.carriers import (
     global_carrier,
     local_carrier,
     mean_shift,
+    mode_fixed_point,
     pair_fixed_point,
     tail_mean,
     tail_weights,
@@ -282,3 +283,20 @@ def test_tail_weights_reproduce_tail_mean():
             assert tail_mean(x, w, q, upper) == pytest.approx((take * x).sum() / take.sum())
     assert tail_mean(x, w, 1.0, False) == pytest.approx((w * x).sum() / w.sum())
     assert tail_mean(x, w, 0.1, True) > tail_mean(x, w, 0.1, False)
+
+
+def test_mode_fixed_point_is_the_mean_shift_fixed_point():
+    # Newton lands where plain shifts converge, from starts a small step away
+    V, F = bumpy(4)
+    g = geometry(V, F)
+    R = 0.15 * g.diagonal
+    c0 = mean_shift(g, V[::97], R, tol=1e-13, iters=5000)
+    c0 = c0[np.all(np.isfinite(c0), axis=1)]
+    rng = np.random.default_rng(1)
+    starts = c0 + 1e-3 * R * rng.normal(size=c0.shape)
+    c = mode_fixed_point(g, starts, R)
+    ok = np.all(np.isfinite(c), axis=1)
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(c[ok], c0[ok], atol=1e-9 * R)
+    again = mean_shift(g, c[ok], R, iters=1)
+    assert np.abs(again - c[ok]).max() < 1e-11 * R

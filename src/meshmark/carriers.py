@@ -327,6 +327,43 @@ def _pair_newton(V, area, lo, cell, dims, start, order, c0, p0, gamma, beta, inn
 
 
 @njit(cache=True, parallel=True)
+def _mode_newton_many(V, area, lo, cell, dims, start, order, starts, R, inner, iters, tol):
+    """Fixed points ``c = m(c; R)`` of one tapered ball each, from nearby starts, by damped Newton
+    steps ``(I − ∂m/∂c) δ = m − c`` (a plain shift where the step is not finite or over R/4); NaN
+    rows where the ball emptied or ``iters`` did not reach ``|m − c| ≤ tol·R``."""
+    n = starts.shape[0]
+    out = np.empty((n, 3))
+    for s in prange(n):
+        c = starts[s].copy()
+        m = np.empty(3)
+        Jc = np.empty((3, 3))
+        JR = np.empty(3)
+        A = np.empty((3, 3))
+        done = False
+        for _ in range(iters):
+            if not _ball_jacobian(V, area, lo, cell, dims, start, order, c, R, inner, m, Jc, JR):
+                break
+            G = m - c
+            if np.sqrt((G ** 2).sum()) <= tol * R:
+                done = True
+                break
+            for a in range(3):
+                for b in range(3):
+                    A[a, b] = (1.0 if a == b else 0.0) - Jc[a, b]
+            step = np.linalg.solve(A, G)
+            ns = np.sqrt((step ** 2).sum())
+            if not np.isfinite(ns) or ns > 0.25 * R:
+                c[:] = m
+            else:
+                c += step
+        if done:
+            out[s] = c
+        else:
+            out[s, :] = np.nan
+    return out
+
+
+@njit(cache=True, parallel=True)
 def _pair_many(V, area, lo, cell, dims, start, order, ci, cj, gamma, beta, inner, iters, tol, plain):
     """:func:`_pair_newton` from many starting pairs."""
     m = ci.shape[0]
@@ -396,6 +433,19 @@ def mean_shift(geom: Geometry, starts, radius: float, *, taper_start: float = 0.
     S = np.ascontiguousarray(np.atleast_2d(starts), dtype=np.float64)
     return _mean_shift_many(Vs, As, lo, cell, dims, start, order, S, float(radius),
                             float(taper_start), int(iters), float(tol))
+
+
+def mode_fixed_point(geom: Geometry, starts, radius: float, *, taper_start: float = 0.7,
+                     iters: int = 40, tol: float = 1e-12) -> np.ndarray:
+    """The mean-shift fixed points of tapered balls of ``radius`` near ``starts`` (the fixed
+    point :func:`mean_shift` converges to, by Newton steps: from a point a small step away, as
+    where the embedding moved the surface a little, plain shifts converge only linearly). NaN
+    rows where it did not converge."""
+    lo, cell, dims, start, _ = geom.grid
+    Vs, As, order = geom.packed
+    S = np.ascontiguousarray(np.atleast_2d(starts), dtype=np.float64)
+    return _mode_newton_many(Vs, As, lo, cell, dims, start, order, S, float(radius),
+                             float(taper_start), int(iters), float(tol))
 
 
 def pair_fixed_point(geom: Geometry, centres, partners, *, gamma: float, beta: float,

@@ -142,19 +142,20 @@ def reading_energy(margin, erased) -> float:
 def read_scanned(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
                  variant: str = "mean", strength: float = 0.1, range_quantiles=(0.02, 0.9),
                  smoothing: float = 1.0, min_capacity: float = 0.0,
-                 geom: Geometry | None = None) -> list[LocalReading]:
+                 geom: Geometry | None = None, near=None) -> list[LocalReading]:
     """The local carriers the radius scan finds (:func:`meshmark.scan.scan_radii`: carriers whose
     partner ball a crop cut, found by their own mark energy) and their bins, read on V — each at
     the one sign of its axis whose energy is higher (``mirrored`` the flipped one). Each reading
     enters the false-positive correction in the group ``("scan", None)`` of
-    :func:`budget_groups`. ``geom``: the analysis-surface geometry of V, if the caller has it."""
+    :func:`budget_groups`. ``geom``: the analysis-surface geometry of V, if the caller has it;
+    ``near``: only the modes near these centres are scanned (:func:`meshmark.scan.scan_starts`)."""
     from meshmark.scan import scan_radii  # numba kernels compiled only where scanned
 
     if geom is None:
         geom = geometry(analysis_surface(V, F, smoothing), F)
     c, R, flipped, _ = scan_radii(geom, V, search, n_bits=n_bits, min_count=min_count,
                                   strength=strength, range_quantiles=range_quantiles,
-                                  min_capacity=min_capacity)
+                                  min_capacity=min_capacity, near=near)
     out = []
     for ci, Ri, fi in zip(c, R, flipped, strict=True):
         car = local_carrier(geom, ci, ci, float(Ri), taper_start=search.taper_start,

@@ -78,7 +78,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meshmark.carriers import Carrier, local_carrier, mean_shift, pair_fixed_point
+from meshmark.carriers import Carrier, local_carrier, mode_fixed_point, pair_fixed_point
 from meshmark.histogram import BinReading, embed_bits, read_bits
 from meshmark.mesh import component_labels
 from meshmark.smoothing import Smoother, analysis_surface
@@ -115,8 +115,7 @@ def measure(geom: Geometry, spec: CarrierSpec, *, gamma: float, beta: float, tap
     spec's, as the extractor would find it; an unpaired carrier's mean-shift fixed point re-solved
     at its radius, as the radius scan converges it). Returns ``(None, spec)`` when it is lost."""
     if not spec.paired:
-        c = mean_shift(geom, spec.centre[None], spec.radius, taper_start=taper_start, tol=1e-12,
-                       iters=1000)[0]
+        c = mode_fixed_point(geom, spec.centre, spec.radius, taper_start=taper_start)[0]
         if not np.all(np.isfinite(c)):
             return None, spec
         car = local_carrier(geom, c, c, spec.radius, taper_start=taper_start,

@@ -138,10 +138,12 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
     u = rng.normal(size=(len(C), trials, 3))
     u /= np.linalg.norm(u, axis=2)[..., None]
     back = np.zeros(len(C))
-    for i in range(len(C)):
-        ends = mean_shift(geom, C[i] + UNPAIRED_JITTER * r[i] * u[i], float(r[i]),
-                          taper_start=search.taper_start, tol=1e-9, iters=300)
-        back[i] = np.mean(np.linalg.norm(ends - C[i], axis=1) < 1e-4 * r[i])
+    for level in np.unique(r):   # one batched solve per radius of the grid
+        at = np.flatnonzero(r == level)
+        ends = mean_shift(geom, (C[at, None] + UNPAIRED_JITTER * level * u[at]).reshape(-1, 3),
+                          float(level), taper_start=search.taper_start, tol=1e-9, iters=300)
+        back[at] = (np.linalg.norm(ends.reshape(len(at), trials, 3) - C[at, None], axis=2)
+                    < 1e-4 * level).mean(axis=1)
     keep = back >= UNPAIRED_STABILITY
     C, r = C[keep], r[keep]
     # readable bins: detected alone among the scan's readings, at its share of the budget (the
@@ -284,12 +286,14 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
             progress("verifying with the blind extractor")
         found = _read_local(marked, F, params, geom=res.geom,
                             progress=_prefixed(progress, "verifying with the blind extractor"))
-        if any(not s.paired for s in res.specs):
+        unpaired = [s.centre for s in res.specs if not s.paired]
+        if unpaired:
             # unpaired carriers are found by the radius scan alone: run it as the extractor does
-            # on a crop that took every pair (its readings in their own budget group)
+            # on a crop that took every pair (its readings in their own budget group), on the
+            # modes near them (each mode is followed on its own: these are what it would read)
             if progress:
                 progress("verifying with the blind extractor: scanning radii")
-            found = found + _read_scanned(marked, F, params, res.geom)
+            found = found + _read_scanned(marked, F, params, res.geom, near=np.array(unpaired))
         ext = local_extraction(found, key, params)
         glob = extract_global(marked, F, key, params) if with_global else None
         if glob is not None:
@@ -391,13 +395,14 @@ def _read_found(V, F, params: Params, energies=(), progress: Progress = None
     return found + _read_scanned(V, F, params, geom)
 
 
-def _read_scanned(V, F, params: Params, geom) -> list[LocalReading]:
-    """The radius scan's readings with ``params`` (:func:`meshmark.detection.read_scanned`)."""
+def _read_scanned(V, F, params: Params, geom, near=None) -> list[LocalReading]:
+    """The radius scan's readings with ``params`` (:func:`meshmark.detection.read_scanned`;
+    ``near``: only the modes near these centres)."""
     search = scan_search(search_for(params.local_band, params.reaches), params.local_band)
     return read_scanned(V, F, params.n_bits, search, min_count=params.min_bin_count,
                         variant=params.variant, strength=params.carrier_strength,
                         range_quantiles=params.range_quantiles,
-                        min_capacity=params.min_capacity, geom=geom)
+                        min_capacity=params.min_capacity, geom=geom, near=near)
 
 
 #: An unpaired carrier is the one the scan found when their centres and radii agree to this × its

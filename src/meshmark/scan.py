@@ -287,11 +287,24 @@ def scan_search(search: LocalSearch, band: tuple[float, float]) -> LocalSearch:
     return replace(search, radius_min=float(band[0]))
 
 
-def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.0):
+def _near(P, near, r: float) -> np.ndarray:
+    """Which points of ``P`` lie within ``r`` of a centre of ``near`` (all when ``near`` is None)."""
+    if near is None:
+        return np.ones(len(P), bool)
+    C = np.asarray(near, dtype=np.float64).reshape(-1, 3)
+    if len(P) == 0 or len(C) == 0:
+        return np.zeros(len(P), bool)
+    return (np.linalg.norm(P[:, None] - C[None], axis=2) < r).any(axis=1)
+
+
+def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.0, near=None):
     """The fixed points the scan follows: at every radius ``r`` of the search's grid, the mean-shift
     modes from the search's voxel starts (found on the proxy lumped at ``proxy_cell``·r, as
     :func:`meshmark.search.find_pairs` does, then converged on the mesh), distinct, whose ball
     at the top of the radii scanned around ``r`` can hold ``min_capacity`` effective vertices.
+    ``near``: centres (k, 3) — only the modes within half a grid radius of one of them, from the
+    voxel starts within a radius (what the embedder's check of its own carriers needs: each mode
+    is followed on its own, so these are the modes the whole scan would follow there).
     Returns ``(starts (s, 3), radii (s,))``."""
     D = geom.diagonal
     s = search
@@ -306,12 +319,14 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
         if density * np.pi * (half * r) ** 2 < min_capacity:
             continue   # even a flat disc this large holds too few vertices
         g = proxy_geometry(geom, s.proxy_cell * r) if s.proxy_cell > 0 else geom
-        C = mean_shift(g, _voxel_starts(g, s.start_spacing * r), r, taper_start=s.taper_start,
-                       tol=1e-4, iters=100)
+        S = _voxel_starts(g, s.start_spacing * r)
+        S = S[_near(S, near, r)]
+        C = mean_shift(g, S, r, taper_start=s.taper_start, tol=1e-4, iters=100)
         C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
         C = mean_shift(geom, C, r, taper_start=s.taper_start, tol=1e-9, iters=300)
         # starts this close follow one track
         C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
+        C = C[_near(C, near, 0.5 * r)]
         if min_capacity > 0 and len(C):
             cap, _ = ball_capacities(geom, C, half * r, taper_start=s.taper_start)
             C = C[cap >= min_capacity]
@@ -324,11 +339,12 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
 
 def scan_radii(geom: Geometry, V, search: LocalSearch, *, n_bits: int, min_count: float,
                strength: float, range_quantiles=(0.02, 0.9), min_capacity: float = 0.0,
-               min_energy: float = MIN_ENERGY):
+               min_energy: float = MIN_ENERGY, near=None):
     """The carriers the radius scan reads on ``geom`` (the analysis surface; bins on the real
     positions ``V``): distinct ``(c, R, flipped)`` whose best mark energy reaches ``min_energy``.
+    ``near``: scan only the modes near these centres (:func:`scan_starts`).
     Returns ``(centres (k, 3), radii (k,), flipped (k,) bool, energies (k,))``."""
-    C0, r0 = scan_starts(geom, search, min_capacity=min_capacity)
+    C0, r0 = scan_starts(geom, search, min_capacity=min_capacity, near=near)
     if len(C0) == 0:
         return np.empty((0, 3)), np.empty(0), np.empty(0, bool), np.empty(0)
     lo, cell, dims, start, order = geom.grid
