@@ -98,13 +98,20 @@ _JOINT_STEPS = {"eps": 0.2, "max_steps": 24}
 #: must come back to it (as :func:`meshmark.search.pair_stability` asks of a pair).
 UNPAIRED_JITTER = 0.3
 UNPAIRED_STABILITY = 0.875
+#: The radii unpaired carriers are chosen at: the scan's grid and the grid shifted by half a step
+#: (the scan covers every radius between). Measured (prototype, whole balls left by the crop
+#: benchmark's crops): the shifted grid's modes add 1–2 carriers where the grid's own sit too
+#: near the pair carriers — bimba 16 → 18 and fandisk 17 → 18 of 20 50 % cuts, elephant, spot and
+#: casting as before.
+UNPAIRED_PHASES = (1.0, 1.12)
 
 
 def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
                      progress: Progress = None) -> list[CarrierSpec]:
     """Unpaired carriers to mark beside the pair carriers ``specs`` (:class:`CarrierSpec` with
     ``paired`` False): mean-shift fixed points ``c`` of ``B(c, r)`` at the radii ``r`` of the radius
-    scan's grid within the band — the modes the scan follows (:func:`meshmark.scan.scan_starts`) —
+    scan's grid within the band and of that grid shifted by half a step (:data:`UNPAIRED_PHASES`)
+    — the modes the scan follows (:func:`meshmark.scan.scan_starts`) —
     that come back from jittered restarts, hold the payload with the same margins as a pair
     carrier, and keep ``local_separation`` × the smaller radius from every carrier chosen; the
     most such, smallest radius first.
@@ -122,9 +129,14 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
     lo, hi = (x * D for x in params.local_band)
     search = scan_search(search_for(params.local_band, params.reaches), params.local_band)
     need = 1.1 * params.min_capacity   # the pair carriers' margin over what the extractor needs
-    C, r = scan_starts(geom, search, min_capacity=need)
-    take = (r >= lo * (1 - 1e-9)) & (r < hi)
-    C, r = C[take], r[take]
+    Cs, rs = [], []
+    for f in UNPAIRED_PHASES:
+        C, r = scan_starts(geom, replace(search, radius_min=search.radius_min * f,
+                                         radius_max=search.radius_max * f), min_capacity=need)
+        take = (r >= lo * (1 - 1e-9)) & (r < hi)
+        Cs.append(C[take])
+        rs.append(r[take])
+    C, r = np.concatenate(Cs), np.concatenate(rs)
     if len(C) == 0:
         return []
     if progress:
