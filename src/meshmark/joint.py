@@ -98,20 +98,21 @@ _JOINT_STEPS = {"eps": 0.2, "max_steps": 24}
 #: must come back to it (as :func:`meshmark.search.pair_stability` asks of a pair).
 UNPAIRED_JITTER = 0.3
 UNPAIRED_STABILITY = 0.875
-#: The radii unpaired carriers are chosen at: the scan's grid and the grid shifted by half a step
-#: (the scan covers every radius between). Measured (prototype, whole balls left by the crop
-#: benchmark's crops): the shifted grid's modes add 1–2 carriers where the grid's own sit too
-#: near the pair carriers — bimba 16 → 18 and fandisk 17 → 18 of 20 50 % cuts, elephant, spot and
-#: casting as before.
-UNPAIRED_PHASES = (1.0, 1.12)
+#: The grids of radii unpaired carriers are chosen at (× the scan's; the scan covers every radius
+#: between). Adding the grid shifted by half a step (1.12) was measured and dropped: a prototype
+#: bound (whole balls left by the crop benchmark's crops) promised bimba 16 → 18 and fandisk
+#: 17 → 18 of 20 50 % cuts, but the crop benchmark itself (commit 3509162, /tmp/p20/crop-phases.txt)
+#: read the same on spot, elephant, bimba, casting and fandisk and lost 2 of bunny's ball crops
+#: (18 → 16): smallest first, the shifted radii replaced larger carriers instead of adding some.
+UNPAIRED_PHASES = (1.0,)
 
 
 def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
                      progress: Progress = None) -> list[CarrierSpec]:
     """Unpaired carriers to mark beside the pair carriers ``specs`` (:class:`CarrierSpec` with
     ``paired`` False): mean-shift fixed points ``c`` of ``B(c, r)`` at the radii ``r`` of the radius
-    scan's grid within the band and of that grid shifted by half a step (:data:`UNPAIRED_PHASES`)
-    — the modes the scan follows (:func:`meshmark.scan.scan_starts`) —
+    scan's grid within the band (:data:`UNPAIRED_PHASES`) — the modes the scan follows
+    (:func:`meshmark.scan.scan_starts`) —
     that come back from jittered restarts, hold the payload with the same margins as a pair
     carrier, and keep ``local_separation`` × the smaller radius from every carrier chosen; the
     most such, smallest radius first.
