@@ -122,8 +122,8 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
     carrier from its own ball alone, by its mark energy, at any radius; so any stable mode can
     carry the payload. Measured before building (docs/crop-carriers.md "Unpaired carriers"): on
     the crop benchmark's crops, whether some marked carrier's own ball survives whole predicts
-    detection on every mesh; with unpaired carriers added (2–9 per mesh) that is so for 14–20 of
-    20 50 % cuts on every mesh (pair carriers alone: 5–20)."""
+    detection; with the scan grid's modes added (2–9 per mesh, before the stability and bin
+    checks) some ball survives 14–20 of 20 50 % cuts on every mesh (pair carriers alone: 5–20)."""
     from meshmark.scan import scan_starts
 
     D = geom.diagonal

@@ -316,8 +316,12 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
     C_all, r_all = [], []
     for k in range(n_r):
         r = D * s.radius_min * s.radius_step ** k
-        if density * np.pi * (half * r) ** 2 < min_capacity:
-            continue   # even a flat disc this large holds too few vertices
+        # A ball holds more than a flat disc where the surface folds back into it: on casting a
+        # disc of 0.14 × the diagonal holds 255 vertices at the mean density, the ball around a
+        # marked carrier there 387 effective ones (and a flat-disc rule skipped its level, so the
+        # scan never found casting's carriers). Skipped: radii too small for four sheets.
+        if density * np.pi * (half * r) ** 2 < 0.25 * min_capacity:
+            continue
         g = proxy_geometry(geom, s.proxy_cell * r) if s.proxy_cell > 0 else geom
         S = _voxel_starts(g, s.start_spacing * r)
         S = S[_near(S, near, r)]
