@@ -9,7 +9,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 from shapes import bumpy
 
-from meshmark.carriers import local_carrier, local_carrier_signs, mean_shift, tail_mean
+from meshmark.carriers import (
+    ball_capacities,
+    local_carrier,
+    local_carrier_signs,
+    mean_shift,
+    tail_mean,
+)
 from meshmark.detection import budget_groups, search_for
 from meshmark.embedding import read_carrier
 from meshmark.histogram import embed_bits
@@ -159,3 +165,35 @@ def test_only_the_carrier_methods_set_a_share_aside_and_only_when_scanning():
     assert scan_share(Params()) == scan_share(Params(method="local")) == SCAN_SHARE > 0
     assert scan_share(Params(method="global")) == scan_share(Params(method="salient")) == 0
     assert scan_share(Params(radius_scan=False)) == 0
+
+
+def _two_sheets(n: int = 60, gap: float = 0.01):
+    """Two parallel unit squares of n×n vertices, ``gap`` apart: every ball inside holds both."""
+    u = np.linspace(0.0, 1.0, n)
+    x, y = np.meshgrid(u, u, indexing="ij")
+    sheet = np.column_stack([x.ravel(), y.ravel(), np.zeros(n * n)])
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    a = (i * n + j).ravel()
+    quads = np.column_stack([a, a + n, a + n + 1, a + 1])
+    F = np.vstack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    V = np.vstack([sheet, sheet + [0.0, 0.0, gap]])
+    return V, np.vstack([F, F[:, ::-1] + n * n])
+
+
+def test_radii_where_the_surface_folds_into_the_ball_are_scanned():
+    # every ball around the middle of two close sheets holds twice what a flat disc at the mean
+    # vertex density would: the level whose disc is too small but whose balls hold the payload
+    # must be followed (a flat-disc rule skipped the level of casting's carriers)
+    V, F = _two_sheets()
+    g = geometry(V, F)
+    search = scan_search(search_for((0.1, 0.22)), (0.1, 0.22))
+    held = g.area > 0
+    density = held.sum() / g.area[held].sum()
+    r = 0.125 * g.diagonal
+    half = np.sqrt(search.radius_step)
+    disc = density * np.pi * (half * r) ** 2
+    C, radii = scan_starts(g, search, min_capacity=1.5 * disc)
+    at = np.isclose(radii, r)
+    assert at.any()
+    cap, _ = ball_capacities(g, C[at], half * r)
+    assert (cap >= 1.5 * disc).all()
