@@ -43,7 +43,7 @@ from meshmark.params import Params
 from meshmark.payload import to_hex
 from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
 from meshmark.regions import Progress, global_region
-from meshmark.scan import scan_search
+from meshmark.scan import scan_search, scan_starts
 from meshmark.search import choose_carriers, find_pairs, most_separated, readable_floor
 from meshmark.smoothing import Smoother, analysis_surface
 from meshmark.surface import geometry
@@ -124,8 +124,6 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
     the crop benchmark's crops, whether some marked carrier's own ball survives whole predicts
     detection; with the scan grid's modes added (2–9 per mesh, before the stability and bin
     checks) some ball survives 14–20 of 20 50 % cuts on every mesh (pair carriers alone: 5–20)."""
-    from meshmark.scan import scan_starts
-
     D = geom.diagonal
     lo, hi = (x * D for x in params.local_band)
     search = scan_search(search_for(params.local_band, params.reaches), params.local_band)
