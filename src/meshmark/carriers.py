@@ -90,6 +90,37 @@ def _cell_range(lo, cell, dims, c, R):
     return i0, i1, j0, j1, k0, k1
 
 
+@njit(cache=True, inline="always")
+def _row_span(lo, cell, dims, start, c, R, i, j, k0, k1):
+    """``[t0, t1)``: the stored vertices of grid row ``(i, j)``, cells ``k0 … k1`` (ordered by
+    k, so one contiguous run) that B(c, R) can reach. On a grid fine for the ball (R over two
+    cells: the mesh's grid, 0.04 × diagonal) the k-range is narrowed to the ball's chord above the
+    row's nearest point, and a row whose column misses the ball is empty; on a coarse one (the
+    search's proxies, R = 2 cells) that costs more than the distances it saves.
+
+    Every ball kernel walks the grid this way: the cube of cells around a ball visits ~1.9× the
+    vertices of the ball (cube / sphere), each costing a distance. The vertices skipped are
+    outside the ball, the others are visited in the same order, so every sum is the same to the
+    bit. A margin of 1e-6 cell keeps vertices that rounding put on a cell's face."""
+    base = (i * dims[1] + j) * dims[2]
+    if R <= 2.0 * cell:
+        return start[base + k0], start[base + k1 + 1]
+    eps = 1e-6 * cell
+    x0 = lo[0] + i * cell
+    y0 = lo[1] + j * cell
+    dx = max(max(x0 - c[0], c[0] - (x0 + cell)) - eps, 0.0)
+    dy = max(max(y0 - c[1], c[1] - (y0 + cell)) - eps, 0.0)
+    h2 = R * R - dx * dx - dy * dy
+    if h2 <= 0.0:
+        return 0, 0
+    h = np.sqrt(h2) + eps
+    k0 = max(int(np.floor((c[2] - h - lo[2]) / cell)), k0)
+    k1 = min(int(np.floor((c[2] + h - lo[2]) / cell)), k1)
+    if k1 < k0:
+        return 0, 0
+    return start[base + k0], start[base + k1 + 1]
+
+
 @njit(cache=True)
 def _tapered_members(V, lo, cell, dims, start, order, c, R, inner, idx, tap):
     """The vertices of B(c, R) with a positive rim taper, in grid order, written into the scratch
@@ -99,21 +130,20 @@ def _tapered_members(V, lo, cell, dims, start, order, c, R, inner, idx, tap):
     m = 0
     for i in range(i0, i1 + 1):
         for j in range(j0, j1 + 1):
-            base = (i * dims[1] + j) * dims[2]
-            for q in range(base + k0, base + k1 + 1):
-                for t in range(start[q], start[q + 1]):
-                    v = order[t]
-                    dx = V[v, 0] - c[0]
-                    dy = V[v, 1] - c[1]
-                    dz = V[v, 2] - c[2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 >= R2:
-                        continue
-                    tp = _taper(np.sqrt(d2) / R, inner)
-                    if tp > 0.0:
-                        idx[m] = v
-                        tap[m] = tp
-                        m += 1
+            t0, t1 = _row_span(lo, cell, dims, start, c, R, i, j, k0, k1)
+            for t in range(t0, t1):
+                v = order[t]
+                dx = V[v, 0] - c[0]
+                dy = V[v, 1] - c[1]
+                dz = V[v, 2] - c[2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 >= R2:
+                    continue
+                tp = _taper(np.sqrt(d2) / R, inner)
+                if tp > 0.0:
+                    idx[m] = v
+                    tap[m] = tp
+                    m += 1
     return m
 
 
@@ -128,21 +158,20 @@ def _ball_moments(V, area, lo, cell, dims, start, order, c, R, inner):
     R2 = R * R
     for i in range(i0, i1 + 1):
         for j in range(j0, j1 + 1):
-            base = (i * dims[1] + j) * dims[2]
-            for q in range(base + k0, base + k1 + 1):
-                for t in range(start[q], start[q + 1]):
-                    v = order[t]
-                    dx = V[v, 0] - c[0]
-                    dy = V[v, 1] - c[1]
-                    dz = V[v, 2] - c[2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 >= R2:
-                        continue
-                    w = area[v] * _taper(np.sqrt(d2) / R, inner)
-                    sw += w
-                    sx += w * V[v, 0]
-                    sy += w * V[v, 1]
-                    sz += w * V[v, 2]
+            t0, t1 = _row_span(lo, cell, dims, start, c, R, i, j, k0, k1)
+            for t in range(t0, t1):
+                v = order[t]
+                dx = V[v, 0] - c[0]
+                dy = V[v, 1] - c[1]
+                dz = V[v, 2] - c[2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 >= R2:
+                    continue
+                w = area[v] * _taper(np.sqrt(d2) / R, inner)
+                sw += w
+                sx += w * V[v, 0]
+                sy += w * V[v, 1]
+                sz += w * V[v, 2]
     return sw, sx, sy, sz
 
 
@@ -203,52 +232,51 @@ def _ball_jacobian(V, area, lo, cell, dims, start, order, c, R, inner, out_m, Jc
     inner2 = (inner * R) ** 2
     for i in range(i0, i1 + 1):
         for j in range(j0, j1 + 1):
-            base = (i * dims[1] + j) * dims[2]
-            for q in range(base + k0, base + k1 + 1):
-                for t in range(start[q], start[q + 1]):
-                    v = order[t]
-                    dx = V[v, 0] - c[0]
-                    dy = V[v, 1] - c[1]
-                    dz = V[v, 2] - c[2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 >= R2:
-                        continue
-                    a = area[v]
-                    if d2 <= inner2:
-                        sw += a
-                        s0 += a * dx
-                        s1 += a * dy
-                        s2 += a * dz
-                        continue
-                    d = np.sqrt(d2)
-                    sr = d / R
-                    w = a * (1.0 - sr) / (1.0 - inner)
-                    sw += w
-                    s0 += w * dx
-                    s1 += w * dy
-                    s2 += w * dz
-                    g = a * slope
-                    f = -g / (d * R)
-                    h0 = f * dx
-                    h1 = f * dy
-                    h2 = f * dz
-                    gR = -g * sr / R
-                    A[0, 0] += dx * h0
-                    A[0, 1] += dx * h1
-                    A[0, 2] += dx * h2
-                    A[1, 0] += dy * h0
-                    A[1, 1] += dy * h1
-                    A[1, 2] += dy * h2
-                    A[2, 0] += dz * h0
-                    A[2, 1] += dz * h1
-                    A[2, 2] += dz * h2
-                    hc[0] += h0
-                    hc[1] += h1
-                    hc[2] += h2
-                    B[0] += dx * gR
-                    B[1] += dy * gR
-                    B[2] += dz * gR
-                    hR += gR
+            t0, t1 = _row_span(lo, cell, dims, start, c, R, i, j, k0, k1)
+            for t in range(t0, t1):
+                v = order[t]
+                dx = V[v, 0] - c[0]
+                dy = V[v, 1] - c[1]
+                dz = V[v, 2] - c[2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 >= R2:
+                    continue
+                a = area[v]
+                if d2 <= inner2:
+                    sw += a
+                    s0 += a * dx
+                    s1 += a * dy
+                    s2 += a * dz
+                    continue
+                d = np.sqrt(d2)
+                sr = d / R
+                w = a * (1.0 - sr) / (1.0 - inner)
+                sw += w
+                s0 += w * dx
+                s1 += w * dy
+                s2 += w * dz
+                g = a * slope
+                f = -g / (d * R)
+                h0 = f * dx
+                h1 = f * dy
+                h2 = f * dz
+                gR = -g * sr / R
+                A[0, 0] += dx * h0
+                A[0, 1] += dx * h1
+                A[0, 2] += dx * h2
+                A[1, 0] += dy * h0
+                A[1, 1] += dy * h1
+                A[1, 2] += dy * h2
+                A[2, 0] += dz * h0
+                A[2, 1] += dz * h1
+                A[2, 2] += dz * h2
+                hc[0] += h0
+                hc[1] += h1
+                hc[2] += h2
+                B[0] += dx * gR
+                B[1] += dy * gR
+                B[2] += dz * gR
+                hR += gR
     if sw <= 0.0:
         return False
     e = np.empty(3)          # m − c
@@ -396,20 +424,19 @@ def _ball_capacities(V, area, lo, cell, dims, start, order, C, R, inner):
         sw2 = 0.0
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
-                base = (i * dims[1] + j) * dims[2]
-                for q in range(base + k0, base + k1 + 1):
-                    for t in range(start[q], start[q + 1]):
-                        v = order[t]
-                        dx = V[v, 0] - c[0]
-                        dy = V[v, 1] - c[1]
-                        dz = V[v, 2] - c[2]
-                        d2 = dx * dx + dy * dy + dz * dz
-                        if d2 >= r2:
-                            continue
-                        w = area[v] * _taper(np.sqrt(d2) / r, inner)
-                        sw += w
-                        sw2 += w * w
-                        count[s] += 1
+                t0, t1 = _row_span(lo, cell, dims, start, c, r, i, j, k0, k1)
+                for t in range(t0, t1):
+                    v = order[t]
+                    dx = V[v, 0] - c[0]
+                    dy = V[v, 1] - c[1]
+                    dz = V[v, 2] - c[2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 >= r2:
+                        continue
+                    w = area[v] * _taper(np.sqrt(d2) / r, inner)
+                    sw += w
+                    sw2 += w * w
+                    count[s] += 1
         out[s] = sw * sw / sw2 if sw2 > 0.0 else 0.0
     return out, count
 
