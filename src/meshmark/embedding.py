@@ -78,7 +78,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from meshmark.carriers import Carrier, local_carrier, mode_fixed_point, pair_fixed_point
+from meshmark.carriers import Carrier, ball, local_carrier, mode_fixed_point, pair_fixed_point
 from meshmark.histogram import BinReading, embed_bits, read_bits
 from meshmark.mesh import component_labels
 from meshmark.smoothing import Smoother, analysis_surface
@@ -164,7 +164,28 @@ def move_directions(u, normals, tangent_cost: float) -> np.ndarray:
     return pinv_u / np.einsum("ij,ij->i", u, pinv_u)[:, None]
 
 
-def solve_step(n, pushes, *, eps: float = 0.02) -> np.ndarray:
+def mean_rows(geom: Geometry, c, R: float, taper_start: float):
+    """``(vertices, J (r, 3, 3))``: the first-order change of the tapered ball mean ``m`` of
+    ``B(c, R)`` per vertex displacement, ``δm = Σ_v J_v δv_v`` (weights ``w = a·τ(|v − c|/R)``:
+    ``J_v = (w_v I + (v_v − m) ⊗ ∂w_v/∂v_v) / Σw``; the vertex areas held)."""
+    idx = ball(geom, np.asarray(c, dtype=np.float64), R)
+    P = geom.V[idx] - c
+    d = np.linalg.norm(P, axis=1)
+    s_ = d / R
+    a = geom.area[idx]
+    band = s_ > taper_start
+    tau = np.where(band, (1.0 - s_) / (1.0 - taper_start), 1.0)
+    w = a * tau
+    W = w.sum()
+    m = (w[:, None] * P).sum(0) / W
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = np.where(band[:, None], (-a / ((1.0 - taper_start) * R))[:, None]
+                     * P / np.where(d > 0, d, 1.0)[:, None], 0.0)
+    J = (w[:, None, None] * np.eye(3) + (P - m)[:, :, None] * g[:, None, :]) / W
+    return idx, J
+
+
+def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     """One linearised joint step (module doc): the per-vertex least-norm displacement.
 
     ``pushes``: ``(vertices, u (r,3), d (r,), t (r,))`` per carrier. Minimises
@@ -177,7 +198,26 @@ def solve_step(n, pushes, *, eps: float = 0.02) -> np.ndarray:
     for idx, u, d, t in pushes:
         M[idx] += t[:, None, None] * u[:, :, None] * u[:, None, :]
         bvec[idx] += (t * d)[:, None] * u
-    return np.linalg.solve(M, bvec[..., None])[..., 0]
+    if not holds:
+        return np.linalg.solve(M, bvec[..., None])[..., 0]
+    Minv = np.linalg.inv(M)
+    x = np.einsum("nij,nj->ni", Minv, bvec)
+    # hold rows: Σ_v J_v x_v = 0 for every held ball mean, the least M-norm change to x
+    # (x ← x − M⁻¹ Aᵀ λ, (A M⁻¹ Aᵀ) λ = A x)
+    k = len(holds)
+    G = np.zeros((3 * k, 3 * k))
+    r = np.zeros(3 * k)
+    Q = []
+    for j, (idx, J) in enumerate(holds):
+        Q.append(np.einsum("vij,vkj->vik", Minv[idx], J))   # M⁻¹ Jᵀ, (r, 3, 3)
+        r[3 * j:3 * j + 3] = np.einsum("vij,vj->i", J, x[idx])
+    dense = np.zeros((n, 3, 3 * k))
+    for j, (idx, _) in enumerate(holds):
+        dense[idx, :, 3 * j:3 * j + 3] += Q[j]
+    for j, (idx, J) in enumerate(holds):
+        G[3 * j:3 * j + 3] = np.einsum("vij,vjk->ik", J, dense[idx])
+    lam = np.linalg.lstsq(G, r, rcond=1e-10)[0]
+    return x - np.einsum("nik,k->ni", dense, lam)
 
 
 #: A vertex slides along the surface at most this fraction of its smallest incident triangle
@@ -301,7 +341,7 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                 global_carrier: Callable[[np.ndarray], Carrier] | None = None,
                 global_strength: float | None = None,
                 smoother: Smoother | None = None, tangent_cost: float = 1.0,
-                guard: float = 0.0, trace: list | None = None,
+                guard: float = 0.0, trace: list | None = None, hold_unpaired: bool = True,
                 progress: Callable[[str], None] | None = None) -> LocalEmbedding:
     """Write ``bin_bits`` into every local carrier of ``specs`` jointly (module doc).
 
@@ -445,7 +485,13 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
                             guard=guard)
                 t = car.taper if car.taper is not None else 1.0 - cover[car.vertices]
                 pushes.append((car.vertices, u, d, t))
-            x = solve_step(len(V), pushes, eps=eps)
+            # an unpaired carrier's mode held where it is (its ball mean's first-order change
+            # kept at 0, module doc): the chase alone let ill-conditioned modes drift
+            holds = [mean_rows(geom, s.centre, s.radius, taper_start)
+                     for car, s, w in zip(cars, cur, worst, strict=True)
+                     if hold_unpaired and global_done and not s.paired and car is not None
+                     and np.isfinite(w)]
+            x = solve_step(len(V), pushes, eps=eps, holds=holds)
             # a damped step: overlapping carriers' full steps overshoot each other and can cycle
             # (measured on bunny and spot: full steps left 1 of 4 and 2 of 5 carriers unconverged
             # after 10 steps, 0.7 × the step none)

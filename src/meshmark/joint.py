@@ -417,8 +417,10 @@ def _read_scanned(V, F, params: Params, geom, near=None) -> list[LocalReading]:
 
 
 #: An unpaired carrier is the one the scan found when their centres and radii agree to this × its
-#: radius (the scan refines the radius in steps of 0.025 %, scan.FINE_STEP)
-UNPAIRED_MATCH = 1e-3
+#: radius. The scan refines the radius in steps of 0.025 % (scan.FINE_STEP) around its energy's
+#: peak, which can be flat over several steps: at 1e-3 a bimba carrier the scan read with 0 wrong
+#: bins of 53, 1.1e-3 R off its radius, was not reported (carriers are ≥ 1.2 R apart).
+UNPAIRED_MATCH = 3e-3
 
 
 def _same_unpaired(found: CarrierSpec, spec: CarrierSpec) -> bool:
