@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from shapes import bumpy
 
 from meshmark.carriers import mean_shift
@@ -173,3 +175,68 @@ def test_an_unpaired_carrier_is_measured_at_its_own_radius(mesh_and_pairs):
     assert np.linalg.norm(shifted - again.centre) < 1e-9 * r
     np.testing.assert_array_equal(car.centre, again.centre)
     assert car.radius == r and car.vertices.size > 0
+
+
+def _ball_mean(geom, c, R, taper_start=0.7):
+    d = np.linalg.norm(geom.V - c, axis=1) / R
+    w = geom.area * np.clip((1.0 - d) / (1.0 - taper_start), 0.0, 1.0)
+    return (w[:, None] * geom.V).sum(0) / w.sum()
+
+
+def test_mean_rows_are_the_first_order_change_of_the_ball_mean(mesh_and_pairs):
+    # δm = Σ_v J_v δv_v against central differences of the tapered ball mean (areas held), for a
+    # random small field: the rim band's weight change included (without it the error is ~100×)
+    from dataclasses import replace as dc_replace
+
+    from meshmark.embedding import mean_rows
+
+    V, F, g, c, p, R = mesh_and_pairs
+    idx, J = mean_rows(g, c[0], R[0], 0.7)
+    assert idx.size > 50
+    X = np.random.default_rng(5).normal(size=V.shape) * 1e-6 * R[0]
+    predicted = np.einsum("vij,vj->i", J, X[idx])
+    plus = _ball_mean(dc_replace(g, V=g.V + X), c[0], R[0])
+    minus = _ball_mean(dc_replace(g, V=g.V - X), c[0], R[0])
+    numeric = (plus - minus) / 2
+    assert np.linalg.norm(predicted - numeric) <= 1e-4 * np.linalg.norm(numeric)
+    band_free = np.einsum("vj->j", (np.asarray([np.trace(j) / 3 for j in J])[:, None] * X[idx]))
+    assert np.linalg.norm(band_free - numeric) > 10 * np.linalg.norm(predicted - numeric)
+
+
+def test_held_solve_keeps_the_ball_means_and_is_the_least_change(mesh_and_pairs):
+    # with holds, Σ_v J_v x_v = 0 for each held ball, and x is the M-weighted least change to the
+    # free step that does so: against a dense KKT solve of the same problem
+    from meshmark.embedding import mean_rows
+
+    V, F, g, c, p, R = mesh_and_pairs
+    car, _ = measure(g, CarrierSpec(c[0], p[0], R[0]), **KW)
+    bits = np.random.default_rng(1).integers(0, 2, 16)
+    d, u = push(V, car, bits, 0.1, min_count=3, variant="mean")
+    pushes = [(car.vertices, u, d, np.ones(d.size))]
+    holds = [mean_rows(g, c[0], R[0], 0.7), mean_rows(g, p[0], R[0], 0.7)]
+    n = len(V)
+    free = solve_step(n, pushes, eps=0.2)
+    x = solve_step(n, pushes, eps=0.2, holds=holds)
+    for idx, J in holds:
+        assert np.abs(np.einsum("vij,vj->i", J, x[idx])).max() < 1e-12 * np.abs(x).max()
+        assert np.abs(np.einsum("vij,vj->i", J, free[idx])).max() > 1e-6 * np.abs(free).max()
+    # dense KKT on the held vertices (elsewhere x = free): min (x − free)ᵀ M (x − free), A x = 0
+    S = np.unique(np.concatenate([idx for idx, _ in holds]))
+    pos = {v: i for i, v in enumerate(S)}
+    k = len(S)
+    blocks = np.broadcast_to(0.2 * np.eye(3), (k, 3, 3)).copy()
+    for v, uu in zip(car.vertices, u, strict=True):
+        if v in pos:
+            blocks[pos[v]] += np.outer(uu, uu)
+    M = sp.block_diag(list(blocks), format="csr")
+    A = sp.lil_matrix((6, 3 * k))
+    for j, (idx, J) in enumerate(holds):
+        for v, Jv in zip(idx, J, strict=True):
+            A[3 * j:3 * j + 3, 3 * pos[v]:3 * pos[v] + 3] = Jv
+    A = A.tocsr()
+    K = sp.bmat([[M, A.T], [A, None]], format="csc")
+    rhs = np.concatenate([M @ free[S].ravel(), np.zeros(6)])
+    kkt = spla.spsolve(K, rhs)[:3 * k].reshape(k, 3)
+    assert np.allclose(x[S], kkt, atol=1e-9 * np.abs(free).max())
+    rest = np.setdiff1d(np.arange(n), S)
+    assert np.array_equal(x[rest], free[rest])

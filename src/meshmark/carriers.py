@@ -354,37 +354,41 @@ def _pair_newton(V, area, lo, cell, dims, start, order, c0, p0, gamma, beta, inn
     return c, p, gamma * np.sqrt((diff ** 2).sum()), False
 
 
+@njit(cache=True)
+def _mode_newton(V, area, lo, cell, dims, start, order, c, R, inner, iters, tol, m, Jc, JR, A):
+    """Damped Newton steps ``(I − ∂m/∂c) δ = m − c`` towards the fixed point ``c = m(c; R)`` of
+    one tapered ball, in place (a plain shift where the step is not finite or over R/4); True when
+    ``|m − c| ≤ tol·R`` was reached within ``iters``. ``m, Jc, JR, A``: scratch (3,), (3,3), (3,),
+    (3,3)."""
+    for _ in range(iters):
+        if not _ball_jacobian(V, area, lo, cell, dims, start, order, c, R, inner, m, Jc, JR):
+            return False
+        G = m - c
+        if np.sqrt((G ** 2).sum()) <= tol * R:
+            return True
+        for a in range(3):
+            for b in range(3):
+                A[a, b] = (1.0 if a == b else 0.0) - Jc[a, b]
+        step = np.linalg.solve(A, G)
+        ns = np.sqrt((step ** 2).sum())
+        if not np.isfinite(ns) or ns > 0.25 * R:
+            c[:] = m
+        else:
+            c += step
+    return False
+
+
 @njit(cache=True, parallel=True)
 def _mode_newton_many(V, area, lo, cell, dims, start, order, starts, R, inner, iters, tol):
-    """Fixed points ``c = m(c; R)`` of one tapered ball each, from nearby starts, by damped Newton
-    steps ``(I − ∂m/∂c) δ = m − c`` (a plain shift where the step is not finite or over R/4); NaN
-    rows where the ball emptied or ``iters`` did not reach ``|m − c| ≤ tol·R``."""
+    """Fixed points ``c = m(c; R)`` of one tapered ball each, from nearby starts, by
+    :func:`_mode_newton`; NaN rows where the ball emptied or ``iters`` did not reach
+    ``|m − c| ≤ tol·R``."""
     n = starts.shape[0]
     out = np.empty((n, 3))
     for s in prange(n):
         c = starts[s].copy()
-        m = np.empty(3)
-        Jc = np.empty((3, 3))
-        JR = np.empty(3)
-        A = np.empty((3, 3))
-        done = False
-        for _ in range(iters):
-            if not _ball_jacobian(V, area, lo, cell, dims, start, order, c, R, inner, m, Jc, JR):
-                break
-            G = m - c
-            if np.sqrt((G ** 2).sum()) <= tol * R:
-                done = True
-                break
-            for a in range(3):
-                for b in range(3):
-                    A[a, b] = (1.0 if a == b else 0.0) - Jc[a, b]
-            step = np.linalg.solve(A, G)
-            ns = np.sqrt((step ** 2).sum())
-            if not np.isfinite(ns) or ns > 0.25 * R:
-                c[:] = m
-            else:
-                c += step
-        if done:
+        if _mode_newton(V, area, lo, cell, dims, start, order, c, R, inner, iters, tol,
+                        np.empty(3), np.empty((3, 3)), np.empty(3), np.empty((3, 3))):
             out[s] = c
         else:
             out[s, :] = np.nan

@@ -33,7 +33,13 @@ from dataclasses import replace
 import numpy as np
 from numba import njit, prange
 
-from meshmark.carriers import _shift, _tapered_members, ball_capacities, mean_shift
+from meshmark.carriers import (
+    _mode_newton,
+    _shift,
+    _tapered_members,
+    ball_capacities,
+    mean_shift,
+)
 from meshmark.search import LocalSearch, _dedupe_points, _voxel_starts, proxy_geometry
 from meshmark.surface import Geometry
 
@@ -46,6 +52,8 @@ FINE_STEP = 0.00025
 PEAKS = 2
 #: mean-shift steps per radius while a fixed point is followed (the chosen one is then converged)
 SHIFTS = 4
+#: Newton steps onto each fine radius's fixed point after the shifts (kept only if converged)
+NEWTON = 4
 #: Carriers whose best share of bins at |margin| ≥ 0.9 is below this are not read (nor counted).
 #: Marked whole carriers: 0.96–1.00; unmarked fixed points of bunny's 30 % and 50 % cuts: at most
 #: 0.83 (the pair search's unmarked carriers, on a 10k-vertex bumpy sphere: at most 0.86).
@@ -222,6 +230,11 @@ def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n
         s2 = np.empty(n_bits)
         e = np.empty(4)
         nxt = np.empty(3)
+        nc = np.empty(3)
+        mm = np.empty(3)
+        Jc = np.empty((3, 3))
+        JR = np.empty(3)
+        Am = np.empty((3, 3))
         coarse = np.full(nf, -1.0)
         cs = np.zeros((nf, 3))
         prev = np.empty(3)
@@ -265,6 +278,13 @@ def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n
                 if not _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, 1e-9,
                                  SHIFTS):
                     break
+                # then Newton onto the fixed point itself: on an ill-conditioned mode (the mean
+                # shift contracting by 0.95 a step) the shifts alone lag behind it, and the energy
+                # read off it peaks at the wrong radius (bunny: 0.83 at 4e-4 R off, 1.00 at it)
+                nc[:] = c
+                if _mode_newton(Va, A, lo, cell, dims, start, order, nc, R, inner, NEWTON, 1e-9,
+                                mm, Jc, JR, Am):
+                    c[:] = nc
                 got = _energies(Va, A, VA, Vr, lo, cell, dims, start, order, c, R, inner, n_bits,
                                 min_count, strength, q_lo, q_hi, idx, tap, w, ra, srt, s0, s1, s2,
                                 e)
