@@ -52,7 +52,21 @@ fraction of a bin width per step, so a few steps reach a mesh on which every bin
 reads its bit with margin. (Holding the geometry instead — linearised hard rows for the ball means,
 axis and range in a dual solve — was prototyped, checked against finite differences and dropped:
 on the raw positions it removed only the linear part of the drift, and on the analysis surface it
-is not needed; see docs/crop-carriers.md.)
+is not needed for the pair carriers; see docs/crop-carriers.md.)
+
+**Unpaired carriers' modes are held.** An unpaired carrier is a mean-shift fixed point ``c`` of
+``B(c, R)`` at a radius of the embedder's choice, and some are ill-conditioned: on a ridge or a
+tube the shift contracts by only 0.9–0.97 per step along one direction, so a small change of the
+ball's mean moves the fixed point by ``‖(I − ∂m/∂c)⁻¹‖`` = 10–30 times as much. Chased alone,
+dragon's four such carriers drifted by 0.7–4.5 % of R over the steps (a bin is ~1 % of R wide),
+their bins never settled, and they were dropped (a whole round repeated without them). So each
+joint step also keeps every unpaired carrier's tapered ball mean where it is to first order
+(:func:`mean_rows`: ``Σ_v J_v x_v = 0``, the rim band's weight change included) by the least
+change to the per-vertex step in its own metric (:func:`solve_step` ``holds``: mostly along the
+surface, where the bin rows leave a vertex free). The drift halves (dragon 0.7–4.5 % → 0.3–2.8 %),
+dragon keeps 10 carriers instead of 8, bunny needs 26 steps instead of 52 (docs/crop-carriers.md
+"Held modes"). Holding the pair carriers' two balls as well was measured and not kept: bimba's
+RMS distance rose by 60 %.
 
 **With Cho's global carrier (method "joint"): coarse before fine.** The global carrier's bins are
 shells about the centroid some 3× wider than a local carrier's, and its push moves vertices by
@@ -191,7 +205,10 @@ def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     ``pushes``: ``(vertices, u (r,3), d (r,), t (r,))`` per carrier. Minimises
     ``Σ_v [Σ_j t_j (u_j·x_v − d_j)² + ε |x_v|²]``, a 3×3 solve per vertex:
     ``x = (εI + Σ t u uᵀ)⁻¹ Σ t d u`` (with one carrier Cho's radial move, damped by ``ε``).
-    Returns (n, 3).
+    ``holds``: ``(vertices, J (r, 3, 3))`` per held ball mean (:func:`mean_rows`); then ``x`` is
+    the least change to that step, in each vertex's metric ``M_v = εI + Σ t u uᵀ``, for which
+    ``Σ_v J_v x_v = 0`` for every hold: ``x − M⁻¹Aᵀλ`` with ``(A M⁻¹ Aᵀ) λ = A x`` (a 3k × 3k
+    solve for k holds). Returns (n, 3).
     """
     M = np.broadcast_to(eps * np.eye(3), (n, 3, 3)).copy()
     bvec = np.zeros((n, 3))
@@ -369,8 +386,9 @@ def embed_local(V0, F, bin_bits, specs, *, strength: float, min_count: float, va
     (:func:`move_directions`, the normals of V0, its steps clipped to the slide limits; 1: radial);
     the local carriers' joint steps are radial and not slide-clipped (module doc).
     ``guard``: every push keeps the norms this × the bin width inside their bins (the guard band,
-    :func:`meshmark.histogram.embed_bits`; ``Params.bin_guard``). ``progress(stage)`` is told each
-    step.
+    :func:`meshmark.histogram.embed_bits`; ``Params.bin_guard``). ``hold_unpaired``: every step
+    keeps the unpaired carriers' ball means where they are (module doc). ``progress(stage)`` is
+    told each step.
     """
     V0 = np.asarray(V0, dtype=np.float64)
     # one symbolic factorisation of the smoothing step for every step of every round

@@ -52,8 +52,10 @@ FINE_STEP = 0.00025
 PEAKS = 2
 #: mean-shift steps per radius while a fixed point is followed (the chosen one is then converged)
 SHIFTS = 4
-#: Newton steps onto each fine radius's fixed point after the shifts (kept only if converged)
+#: Newton steps onto each fine radius's fixed point from the followed point (a second candidate
+#: there, taken only if they converged within NEWTON_REACH × R of it)
 NEWTON = 4
+NEWTON_REACH = 0.01
 #: Carriers whose best share of bins at |margin| ≥ 0.9 is below this are not read (nor counted).
 #: Marked whole carriers: 0.96–1.00; unmarked fixed points of bunny's 30 % and 50 % cuts: at most
 #: 0.83 (the pair search's unmarked carriers, on a 10k-vertex bumpy sphere: at most 0.86).
@@ -278,25 +280,32 @@ def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n
                 if not _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, 1e-9,
                                  SHIFTS):
                     break
-                # then Newton onto the fixed point itself: on an ill-conditioned mode (the mean
-                # shift contracting by 0.95 a step) the shifts alone lag behind it, and the energy
-                # read off it peaks at the wrong radius (bunny: 0.83 at 4e-4 R off, 1.00 at it)
+                # Two candidates per radius: the followed point (the track, as it was) and the
+                # fixed point itself, by Newton from it. On an ill-conditioned mode (the shift
+                # contracting by 0.95 a step) the track lags behind the fixed point and its
+                # energy peaks off the radius (bunny, marked and whole: 0.83 at 4e-4 R off,
+                # 1.00 at it); on a ball a crop cut a little the lagging track stays nearer the
+                # marked centre than the cut ball's own fixed point does (elephant: 1.00 on the
+                # track, 0.75 at the fixed point). Both energies are key-blind; the best is read.
+                # Newton's point is taken only within NEWTON_REACH × R of the track.
                 nc[:] = c
-                if _mode_newton(Va, A, lo, cell, dims, start, order, nc, R, inner, NEWTON, 1e-9,
-                                mm, Jc, JR, Am):
-                    c[:] = nc
-                got = _energies(Va, A, VA, Vr, lo, cell, dims, start, order, c, R, inner, n_bits,
-                                min_count, strength, q_lo, q_hi, idx, tap, w, ra, srt, s0, s1, s2,
-                                e)
-                if got < min_read:
-                    continue
-                sign = 0 if e[0] >= e[1] else 1
-                score = e[sign] + 1e-3 * e[2 + sign]
-                if score > best_e[s]:
-                    best_e[s] = score
-                    best_sign[s] = sign
-                    best_R[s] = R
-                    best_c[s] = c.copy()
+                newton = _mode_newton(Va, A, lo, cell, dims, start, order, nc, R, inner, NEWTON,
+                                      1e-9, mm, Jc, JR, Am) \
+                    and np.sqrt(((nc - c) ** 2).sum()) <= NEWTON_REACH * R
+                for cand in range(2 if newton else 1):
+                    p = c if cand == 0 else nc
+                    got = _energies(Va, A, VA, Vr, lo, cell, dims, start, order, p, R, inner,
+                                    n_bits, min_count, strength, q_lo, q_hi, idx, tap, w, ra, srt,
+                                    s0, s1, s2, e)
+                    if got < min_read:
+                        continue
+                    sign = 0 if e[0] >= e[1] else 1
+                    score = e[sign] + 1e-3 * e[2 + sign]
+                    if score > best_e[s]:
+                        best_e[s] = score
+                        best_sign[s] = sign
+                        best_R[s] = R
+                        best_c[s] = p.copy()
     return best_e, best_sign, best_R, best_c
 
 
