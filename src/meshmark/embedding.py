@@ -228,13 +228,17 @@ def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     for j, (idx, J) in enumerate(holds):
         Q.append(np.einsum("vij,vkj->vik", Minv[idx], J))   # M⁻¹ Jᵀ, (r, 3, 3)
         r[3 * j:3 * j + 3] = np.einsum("vij,vj->i", J, x[idx])
-    dense = np.zeros((n, 3, 3 * k))
-    for j, (idx, _) in enumerate(holds):
-        dense[idx, :, 3 * j:3 * j + 3] += Q[j]
-    for j, (idx, J) in enumerate(holds):
-        G[3 * j:3 * j + 3] = np.einsum("vij,vjk->ik", J, dense[idx])
+    # M⁻¹Aᵀ on the held balls' vertices only (a dense (n, 3, 3k) would be 1 GB at 2M vertices)
+    support = np.unique(np.concatenate([idx for idx, _ in holds]))
+    dense = np.zeros((support.size, 3, 3 * k))
+    at = [np.searchsorted(support, idx) for idx, _ in holds]
+    for j in range(k):
+        dense[at[j], :, 3 * j:3 * j + 3] += Q[j]
+    for j, (_, J) in enumerate(holds):
+        G[3 * j:3 * j + 3] = np.einsum("vij,vjk->ik", J, dense[at[j]])
     lam = np.linalg.lstsq(G, r, rcond=1e-10)[0]
-    return x - np.einsum("nik,k->ni", dense, lam)
+    x[support] -= np.einsum("nik,k->ni", dense, lam)
+    return x
 
 
 #: A vertex slides along the surface at most this fraction of its smallest incident triangle
