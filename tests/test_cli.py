@@ -221,7 +221,15 @@ def test_embed_and_detect_local_on_a_real_mesh(tmp_path, capsys):
     noisy = tmp_path / "noisy.ply"
     assert main(["attack", str(out), str(noisy), "--noise", "0.1", "--seed", "3", "--quiet"]) == 0
     assert main(["detect", str(noisy), "--payload", PAYLOAD, "--key", "k", "--method", "local",
-                 "--quiet"]) == 0
+                 "--json", "--quiet"]) == 0
+    quick = json.loads(capsys.readouterr().out)
+    # nothing there reads like a whole marked carrier, so the radius scan would run; detect skips
+    # it once the other carriers decided, --thorough runs it: the same verdict
+    assert main(["detect", str(noisy), "--payload", PAYLOAD, "--key", "k", "--method", "local",
+                 "--json", "--quiet", "--thorough"]) == 0
+    full = json.loads(capsys.readouterr().out)
+    assert quick["scan_skipped"] and not full["scan_skipped"]
+    assert quick["n_regions"] == sum(not r["scanned"] for r in full["regions"])
     # mirrored, or its faces flipped: the carriers' axes turn over, the extractor reads both signs
     for flag in (["--mirror", "y"], ["--flip-faces"]):
         turned = tmp_path / "turned.ply"

@@ -229,6 +229,27 @@ def test_a_carrier_whose_partner_was_cut_is_found_by_the_radius_scan(marked, fir
     assert det.detected and det.regions[0].scanned and det.to_dict()["regions"][0]["scanned"]
 
 
+def test_detection_skips_the_radius_scan_only_where_the_decision_is_made(marked):
+    # after 0.1 % noise no reading looks marked (energy < 0.95), so the extraction runs the radius
+    # scan; the pair search's carriers already detect the payload, so detection skips it — with
+    # the same decision and every other reading's corrected p-value the same (the scan's budget
+    # share is set aside either way)
+    V, F, W, bits, _ = marked
+    W2, _ = attacks.noise(W, F, 0.1, seed=1)
+    full = detect_arrays(W2, F, bits, key=KEY, params=PARAMS, thorough=True)
+    quick = detect_arrays(W2, F, bits, key=KEY, params=PARAMS)
+    assert full.detected and quick.detected and quick.n_detected_regions >= 1
+    assert quick.scan_skipped and not full.scan_skipped and quick.to_dict()["scan_skipped"]
+    unscanned = [r for r in full.regions if not r.scanned]
+    assert len(unscanned) == len(quick.regions)
+    for a, b in zip(unscanned, quick.regions, strict=True):
+        assert a.centre == b.centre and a.p_corrected == b.p_corrected
+        assert a.detected == b.detected
+    # a test that does not hold lets the scan run: the extraction is the thorough one
+    ext = extract_arrays(W2, F, key=KEY, params=PARAMS, until=lambda e: False)
+    assert not ext.scan_skipped and len(ext.regions) == len(full.regions)
+
+
 @pytest.fixture(scope="module")
 def elongated():
     """A bumpy sphere stretched 2× along x, marked: its pair carriers leave room for unpaired

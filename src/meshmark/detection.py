@@ -256,6 +256,10 @@ class Extraction:
     # "scan", budget_groups) — whether or not the scan ran and found any: it runs only when no
     # other carrier reads like a marked one, so the other readings' bar must not depend on it
     scan_share: float = 0.0
+    # the radius scan would have run but was skipped: the readings before it already decided
+    # (detection with a payload, :func:`meshmark.watermark.detect_arrays`; the decision is the
+    # same either way, only the scan's readings are not listed)
+    scan_skipped: bool = False
 
     @property
     def consensus_hex(self) -> str:
@@ -311,11 +315,12 @@ class Detection:
     false_positive_probability: float
     consensus: str
     regions: tuple[RegionDetection, ...]
+    scan_skipped: bool = False    # Extraction.scan_skipped: the radius scan's readings not read
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in (
             "detected", "max_correlation", "n_detected_regions", "n_regions", "threshold",
-            "false_positive_probability", "consensus")}
+            "false_positive_probability", "consensus", "scan_skipped")}
         d["regions"] = [r.__dict__.copy() for r in self.regions]
         return d
 
@@ -424,7 +429,7 @@ def detect_from(extraction: Extraction, payload, params: Params = Params()) -> D
     return Detection(
         detected=n_det > 0, max_correlation=float(max_corr), n_detected_regions=n_det,
         n_regions=len(out), threshold=tau, false_positive_probability=best_fpp,
-        consensus=to_hex(consensus), regions=tuple(out),
+        consensus=to_hex(consensus), regions=tuple(out), scan_skipped=extraction.scan_skipped,
     )
 
 
@@ -481,4 +486,5 @@ def merge_extractions(method: str, glob: Extraction, local: Extraction) -> Extra
     regions = [replace(r, id=i) for i, r in enumerate((*glob.regions, *local.regions))]
     return Extraction(method=method, n_bits=glob.n_bits, regions=tuple(regions),
                       keyed=glob.keyed and local.keyed, scan_share=local.scan_share,
+                      scan_skipped=local.scan_skipped,
                       **_consensus(regions, glob.n_bits, always=range(len(glob.regions))))

@@ -387,23 +387,29 @@ def _read_local(V, F, params: Params, geom=None, progress: Progress = None) -> l
                       geom=geom, progress=progress)
 
 
-def _read_found(V, F, params: Params, energies=(), progress: Progress = None
-                ) -> list[LocalReading]:
+def _read_found(V, F, params: Params, energies=(), progress: Progress = None, decided=None
+                ) -> tuple[list[LocalReading], bool]:
     """The pair search's readings (:func:`_read_local`) and, when none of them nor any reading
     whose mark energies are ``energies`` (the global carrier's) looks marked, the radius scan's
     (:func:`meshmark.detection.read_scanned`, ``Params.radius_scan``) — one analysis surface for
-    both. The rule is key- and payload-blind, so the extraction stays one function of the mesh."""
+    both. The rule is key- and payload-blind, so the extraction stays one function of the mesh.
+
+    ``decided``: called with the readings before the scan; when it returns True the scan is
+    skipped (the detector's short cut, :func:`extract_carriers`). Returns ``(readings, skipped)``.
+    """
     geom = geometry(analysis_surface(V, F, params.local_smoothing), F)
     found = _read_local(V, F, params, geom=geom, progress=progress)
     if not scan_share(params):
-        return found
+        return found, False
     best = max([*energies, *(reading_energy(f.reading.margin, f.reading.erased) for f in found)],
                default=0.0)
     if best >= SCAN_WHEN_BELOW:
-        return found
+        return found, False
+    if decided is not None and decided(found):
+        return found, True
     if progress:
         progress("scanning radii for carriers whose partner was cut")
-    return found + _read_scanned(V, F, params, geom)
+    return found + _read_scanned(V, F, params, geom), False
 
 
 def _read_scanned(V, F, params: Params, geom, near=None) -> list[LocalReading]:
@@ -435,17 +441,33 @@ def extract_global(V, F, key, params: Params) -> Extraction:
     return replace(ext, regions=tuple(replace(r, kind="global") for r in ext.regions))
 
 
-def extract_carriers(V, F, key, params: Params, progress: Progress) -> Extraction:
+def extract_carriers(V, F, key, params: Params, progress: Progress, until=None) -> Extraction:
+    """Every carrier's reading under ``key``: the global carrier (method "joint"), the pair
+    search's local carriers and, where the rule of :func:`_read_found` asks, the radius scan's.
+
+    ``until``: a test of an extraction (the detector's decision for a payload). When it already
+    holds on the readings before the radius scan, the scan is skipped and the extraction says so
+    (``scan_skipped``). The decision cannot change: the scan's readings have a budget share of
+    their own, set aside whether they are read or not (:func:`meshmark.detection.budget_groups`),
+    so no other reading's corrected p-value depends on them, and a detected reading stays
+    detected. Only the scan's own readings go unlisted — on a large mesh the scan costs more
+    than the rest of the detection (igea after 0.1 % noise: ~25 s of ~30 s, docs/speed.md)."""
     glob = None
     if params.method == "joint":
         if progress:
             progress("reading the global carrier")
         glob = extract_global(V, F, key, params)
     energies = [reading_energy(r.margin, r.erased) for r in glob.regions] if glob else []
-    found = _read_found(V, F, params, energies,
-                        progress=_prefixed(progress, "finding local carriers"))
-    ext = local_extraction(found, key, params)
-    return ext if glob is None else merge_extractions(params.method, glob, ext)
+
+    def combined(found, skipped=False):
+        ext = replace(local_extraction(found, key, params), scan_skipped=skipped)
+        return ext if glob is None else merge_extractions(params.method, glob, ext)
+
+    decided = None if until is None else (lambda found: bool(until(combined(found))))
+    found, skipped = _read_found(V, F, params, energies,
+                                 progress=_prefixed(progress, "finding local carriers"),
+                                 decided=decided)
+    return combined(found, skipped)
 
 
 def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
@@ -459,7 +481,7 @@ def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
     r, reg = read_region(V, reg, gp)
     glob = LocalReading(CarrierSpec(reg.centre, reg.centre, float("inf")), int(reg.vertices.size),
                         r)
-    found = _read_found(V, F, params, [reading_energy(r.margin, r.erased)])
+    found, _ = _read_found(V, F, params, [reading_energy(r.margin, r.erased)])
     return [glob, *found]
 
 

@@ -136,7 +136,7 @@ def _embed_welded(V0, F, payload, key, params: Params, progress: Progress):
 
 
 def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
-                   progress: Progress = None) -> Extraction:
+                   progress: Progress = None, until=None) -> Extraction:
     """Blind extraction (eq. 13) from every region of a suspect mesh.
 
     Besides the regions of the default number of salient points (``partition == 0``), the regions of
@@ -144,6 +144,9 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     crop removes some salient points and can promote others, which changes the Voronoi cells of the
     survivors; one of the alternative partitions often restores them. Detection corrects for every
     region read. The consensus is voted by the default partition only.
+
+    ``until`` (methods "local" and "joint"): a test of an extraction; once the readings before the
+    radius scan pass it, the scan is skipped (:func:`meshmark.joint.extract_carriers`).
     """
     V, F = check_arrays(V, F)
     welded = weld(V, F)     # seams: one surface point, several vertices (meshmark.seams)
@@ -153,7 +156,7 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     V, F = welded.vertices, welded.faces
     _check_readable(V, F, params)
     if params.method in ("local", "joint"):
-        ext = extract_carriers(V, F, key, params, progress)
+        ext = extract_carriers(V, F, key, params, progress, until=until)
     else:
         ext = extract_regions(V, F, key, params, progress)
     if welded.identity:
@@ -174,9 +177,15 @@ def _check_readable(V, F, params: Params) -> None:
 
 
 def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
-                  progress: Progress = None) -> Detection:
-    return detect_from(extract_arrays(V, F, key=key, params=params, progress=progress), payload,
-                       params)
+                  progress: Progress = None, thorough: bool = False) -> Detection:
+    """Is ``payload`` in (V, F)? :func:`detect_from` of :func:`extract_arrays`.
+
+    The radius scan runs only if the readings before it do not already detect the payload (its
+    readings could add carriers to the list, never change the decision); ``thorough`` runs it
+    whenever the extraction would (every carrier listed, as :func:`extract_arrays` gives)."""
+    until = None if thorough else (lambda ext: detect_from(ext, payload, params).detected)
+    return detect_from(extract_arrays(V, F, key=key, params=params, progress=progress,
+                                      until=until), payload, params)
 
 
 # --- Mesh-level API ------------------------------------------------------------------------------
@@ -217,17 +226,19 @@ def embed(mesh, payload, *, key: str | None = None, params: Params = Params(),
 
 
 def extract(mesh, *, n_bits: int | None = None, key: str | None = None,
-            params: Params = Params(), progress: Progress = None) -> Extraction:
-    """Blind extraction from a mesh (a ``Mesh``, ``trimesh.Trimesh`` or ``(V, F)`` pair)."""
+            params: Params = Params(), progress: Progress = None, until=None) -> Extraction:
+    """Blind extraction from a mesh (a ``Mesh``, ``trimesh.Trimesh`` or ``(V, F)`` pair; ``until``
+    as for :func:`extract_arrays`)."""
     if n_bits is not None and n_bits != params.n_bits:
         params = params.replace(n_bits=n_bits)
     V, F = _arrays(mesh)
-    return extract_arrays(V, F, key=key, params=params, progress=progress)
+    return extract_arrays(V, F, key=key, params=params, progress=progress, until=until)
 
 
 def detect(mesh, payload, *, key: str | None = None, params: Params = Params(),
-           progress: Progress = None) -> Detection:
+           progress: Progress = None, thorough: bool = False) -> Detection:
     """Is ``payload`` in this mesh (a ``Mesh``, ``trimesh.Trimesh`` or ``(V, F)`` pair)? (see
-    :func:`detect_from`)."""
+    :func:`detect_arrays`)."""
     V, F = _arrays(mesh)
-    return detect_arrays(V, F, payload, key=key, params=params, progress=progress)
+    return detect_arrays(V, F, payload, key=key, params=params, progress=progress,
+                         thorough=thorough)

@@ -140,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-radius-scan", action="store_true",
                    help="skip the radius scan for carriers whose partner a crop cut (faster on "
                         "unmarked meshes; see Params.radius_scan)")
+    p.add_argument("--thorough", action="store_true",
+                   help="run the radius scan even when the other carriers already found the mark "
+                        "(lists every carrier; slower on large meshes; --report implies it)")
     p.set_defaults(func=_cmd_detect)
 
     p = sub.add_parser("info", help="mesh statistics: counts, components, boundaries, genus")

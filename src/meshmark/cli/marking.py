@@ -138,7 +138,11 @@ def _cmd_detect(args) -> int:
     mesh = load_mesh(args.input)
     update, close = _progress(args)
     try:
-        ext = extract(mesh, key=args.key, params=params, progress=update)
+        # the radius scan only where it could decide (its readings never change a positive
+        # decision); an evidence report, and --thorough, list every carrier
+        thorough = args.thorough or report is not None
+        until = None if thorough else (lambda e: detect_from(e, bits, params).detected)
+        ext = extract(mesh, key=args.key, params=params, progress=update, until=until)
         det = detect_from(ext, bits, params)
         if report is not None:
             if update:
