@@ -98,6 +98,12 @@ _JOINT_STEPS = {"eps": 0.2, "max_steps": 24}
 #: must come back to it (as :func:`meshmark.search.pair_stability` asks of a pair).
 UNPAIRED_JITTER = 0.3
 UNPAIRED_STABILITY = 0.875
+#: A candidate one plain mean shift moves by this × its radius or more is not a fixed point and
+#: is not restarted. Measured on the eight shared meshes (bunny, spot, elephant, bimba, casting,
+#: fandisk, dragon, igea; /tmp/p22/unp.py): every candidate that passed the restarts moved by at most
+#: 2.1e-6 R; igea's 230 candidates are mostly crawling (206 moved ≥ 1e-6 R, none of them passed)
+#: and their restarts took 17 s of a 64 s embedding.
+UNPAIRED_STEP = 1e-5
 #: The grids of radii unpaired carriers are chosen at (× the scan's; the scan covers every radius
 #: between). Adding the grid shifted by half a step (1.12) was measured and dropped: a prototype
 #: bound (whole balls left by the crop benchmark's crops) promised bimba 16 → 18 and fandisk
@@ -151,6 +157,14 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
     back = np.zeros(len(C))
     for level in np.unique(r):   # one batched solve per radius of the grid
         at = np.flatnonzero(r == level)
+        # only fixed points can pass: a start one plain shift moves by UNPAIRED_STEP·r or more is
+        # still crawling (ill-conditioned patches, where 300 shifts do not converge), and its
+        # restarts would run their 300 shifts on the mesh for nothing
+        moved = np.linalg.norm(mean_shift(geom, C[at], float(level), taper_start=search.taper_start,
+                                          tol=0.0, iters=1) - C[at], axis=1)
+        at = at[moved < UNPAIRED_STEP * level]
+        if at.size == 0:
+            continue
         ends = mean_shift(geom, (C[at, None] + UNPAIRED_JITTER * level * u[at]).reshape(-1, 3),
                           float(level), taper_start=search.taper_start, tol=1e-9, iters=300)
         back[at] = (np.linalg.norm(ends.reshape(len(at), trials, 3) - C[at, None], axis=2)
