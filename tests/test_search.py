@@ -11,10 +11,11 @@ import pytest
 from shapes import bumpy
 
 from meshmark import attacks
-from meshmark.carriers import ball, local_carrier, mean_shift
+from meshmark.carriers import ball, local_carrier, mean_shift, pair_fixed_point
 from meshmark.detection import search_for
 from meshmark.search import (
     LocalSearch,
+    _mirrored_pairs,
     choose_carriers,
     find_pairs,
     most_separated,
@@ -24,6 +25,35 @@ from meshmark.search import (
     search_stability,
 )
 from meshmark.surface import geometry
+
+
+def test_mirrored_pairs_solve_each_pair_once_and_match_the_full_solve():
+    # the search starts every pair of modes both ways; with β = 1 the track from (c', c) mirrors
+    # the one from (c, c'), so half the rows are derived — the rows, their order and the fixed
+    # points must be those of solving every row (to rounding)
+    V, F = bumpy(sub=4)
+    g = geometry(V, F)
+    D = g.diagonal
+    C = mean_shift(g, V[::97], 0.12 * D, tol=1e-6, iters=100)
+    C = C[np.all(np.isfinite(C), axis=1)][:12]
+    ii, jj = np.nonzero(~np.eye(len(C), dtype=bool))       # every ordered pair, both ways
+    a, b = C[ii], C[jj]
+    a, b = np.vstack([a, a[:3] + 1e-3 * D]), np.vstack([b, b[:3]])   # rows without a mirror too
+    kw = dict(gamma=1.0, beta=1.0, plain=20, iters=35)
+    full = pair_fixed_point(g, a, b, **kw)
+    half = _mirrored_pairs(g, a, b, **kw)
+    assert np.array_equal(full[3], half[3]) and full[3].sum() >= 10
+    ok = full[3]
+    for x, y in zip(full[:3], half[:3], strict=True):
+        assert np.allclose(x[ok], y[ok], rtol=0, atol=1e-12 * D)
+    # a row and its mirror get mirrored results exactly
+    n = len(C)
+    k, m = 1 * (n - 1), 0        # rows (1, 0) and (0, 1)
+    assert np.array_equal(half[0][k], half[1][m]) and np.array_equal(half[1][k], half[0][m])
+    # β ≠ 1 is not symmetric: every row solved
+    assert np.array_equal(_mirrored_pairs(g, a, b, gamma=1.0, beta=1.2, plain=20, iters=35)[0],
+                          pair_fixed_point(g, a, b, gamma=1.0, beta=1.2, plain=20, iters=35)[0],
+                          equal_nan=True)
 
 
 def test_find_pairs_recovers_whole_carriers_after_a_plane_cut():

@@ -90,6 +90,37 @@ def _dedupe_points(C: np.ndarray, tol: float) -> np.ndarray:
 START_DEDUPE = 0.2
 
 
+def _mirrored_pairs(geom: Geometry, c, p, *, gamma: float, beta: float, **kw):
+    """:func:`meshmark.carriers.pair_fixed_point` of the rows ``(c[i], p[i])``, each pair solved
+    once with its mirror ``(p[i], c[i])`` where that is a row too.
+
+    With ``β = 1`` the pair iteration is symmetric: from ``(c', c)`` it follows the mirror image of
+    the track from ``(c, c')``, step for step — and the search starts every pair of modes both
+    ways (the carrier centred at c and the one centred at c'). So a row whose mirror came earlier
+    gets that row's result swapped: half the pair iterations, the rows and their order as they
+    were (the embedder's restarts draw in that order, :func:`pair_stability`). The mirror's track
+    differs from its own by rounding only (the 6×6 Newton systems are permutations of each other)."""
+    c = np.ascontiguousarray(c, dtype=np.float64).reshape(-1, 3)
+    p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
+    if beta != 1.0 or len(c) < 2:
+        return pair_fixed_point(geom, c, p, gamma=gamma, beta=beta, **kw)
+    rows = np.column_stack([c, p])
+    first: dict[bytes, int] = {}
+    for i in range(len(rows) - 1, -1, -1):
+        first[rows[i].tobytes()] = i
+    mirror = np.array([first.get(np.concatenate([p[i], c[i]]).tobytes(), -1)
+                       for i in range(len(rows))])
+    derived = (mirror >= 0) & (mirror < np.arange(len(rows)))
+    solve = np.flatnonzero(~derived)
+    C, P, R, ok = (np.empty((len(rows), 3)), np.empty((len(rows), 3)), np.empty(len(rows)),
+                   np.zeros(len(rows), bool))
+    C[solve], P[solve], R[solve], ok[solve] = pair_fixed_point(
+        geom, c[solve], p[solve], gamma=gamma, beta=beta, **kw)
+    d, m = np.flatnonzero(derived), mirror[derived]
+    C[d], P[d], R[d], ok[d] = P[m], C[m], R[m], ok[m]
+    return C, P, R, ok
+
+
 def proxy_geometry(geom: Geometry, h: float) -> Geometry:
     """The surface lumped into cubes of side ``h``: one point per occupied cube at the area-weighted
     centroid of its vertices, carrying their summed area.
@@ -186,13 +217,13 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, min_verti
         c, p = A[ii][first], B[jj][first]
         if s.warm_iters:
             # a few plain shifts bring many starts onto common tracks; go on with the distinct ones
-            c, p, _, _ = pair_fixed_point(g, c, p, plain=s.warm_iters, iters=s.warm_iters,
+            c, p, _, _ = _mirrored_pairs(g, c, p, plain=s.warm_iters, iters=s.warm_iters,
                                           tol=1e-12, **iters)
             alive = np.all(np.isfinite(c), axis=1) & np.all(np.isfinite(p), axis=1)
             key = np.round(np.column_stack([c, p])[alive] / (1e-3 * D)).astype(np.int64)
             _, first = np.unique(key, axis=0, return_index=True)
             c, p = c[alive][np.sort(first)], p[alive][np.sort(first)]
-        c, p, R, ok = pair_fixed_point(g, c, p, plain=s.plain_iters,
+        c, p, R, ok = _mirrored_pairs(g, c, p, plain=s.plain_iters,
                                        iters=s.plain_iters + s.newton_iters, **iters)
         found_c.append(c[ok])
         found_p.append(p[ok])
@@ -208,7 +239,7 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, min_verti
             progress(f"finishing {len(c)} pairs on the mesh")
         # finish on the mesh: from a proxy fixed point, Newton converges in a few steps to the
         # mesh's own (plain shifts first would only crawl there)
-        c, p, R, ok = pair_fixed_point(geom, c, p, plain=s.polish_plain,
+        c, p, R, ok = _mirrored_pairs(geom, c, p, plain=s.polish_plain,
                                        iters=s.polish_plain + s.newton_iters, **iters)
         c, p, R = c[ok], p[ok], R[ok]
     key = np.round(np.column_stack([c, p]) / (1e-7 * D)).astype(np.int64)
