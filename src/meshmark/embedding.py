@@ -210,13 +210,22 @@ def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     ``Σ_v J_v x_v = 0`` for every hold: ``x − M⁻¹Aᵀλ`` with ``(A M⁻¹ Aᵀ) λ = A x`` (a 3k × 3k
     solve for k holds). Returns (n, 3).
     """
-    M = np.broadcast_to(eps * np.eye(3), (n, 3, 3)).copy()
-    bvec = np.zeros((n, 3))
+    # Only the vertices some carrier pushes or holds are solved for: elsewhere M = εI and no push,
+    # so x = 0 and M⁻¹ = I/ε exactly (most of a large mesh lies in no local carrier: the 3×3
+    # inverses of all of igea's vertices took ~0.1 s a step). Per vertex the same solve as before.
+    touched = np.unique(np.concatenate([np.asarray(p[0], dtype=np.int64) for p in pushes]
+                                       + [np.asarray(h[0], dtype=np.int64) for h in holds]
+                                       + [np.empty(0, np.int64)]))
+    M = np.broadcast_to(eps * np.eye(3), (touched.size, 3, 3)).copy()
+    bvec = np.zeros((touched.size, 3))
     for idx, u, d, t in pushes:
-        M[idx] += t[:, None, None] * u[:, :, None] * u[:, None, :]
-        bvec[idx] += (t * d)[:, None] * u
+        at = np.searchsorted(touched, idx)
+        M[at] += t[:, None, None] * u[:, :, None] * u[:, None, :]
+        bvec[at] += (t * d)[:, None] * u
+    x_all = np.zeros((n, 3))
     if not holds:
-        return np.linalg.solve(M, bvec[..., None])[..., 0]
+        x_all[touched] = np.linalg.solve(M, bvec[..., None])[..., 0]
+        return x_all
     Minv = np.linalg.inv(M)
     x = np.einsum("nij,nj->ni", Minv, bvec)
     # hold rows: Σ_v J_v x_v = 0 for every held ball mean, the least M-norm change to x
@@ -226,8 +235,9 @@ def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     r = np.zeros(3 * k)
     Q = []
     for j, (idx, J) in enumerate(holds):
-        Q.append(np.einsum("vij,vkj->vik", Minv[idx], J))   # M⁻¹ Jᵀ, (r, 3, 3)
-        r[3 * j:3 * j + 3] = np.einsum("vij,vj->i", J, x[idx])
+        at = np.searchsorted(touched, idx)
+        Q.append(np.einsum("vij,vkj->vik", Minv[at], J))    # M⁻¹ Jᵀ, (r, 3, 3)
+        r[3 * j:3 * j + 3] = np.einsum("vij,vj->i", J, x[at])
     # M⁻¹Aᵀ on the held balls' vertices only (a dense (n, 3, 3k) would be 1 GB at 2M vertices)
     support = np.unique(np.concatenate([idx for idx, _ in holds]))
     dense = np.zeros((support.size, 3, 3 * k))
@@ -237,8 +247,9 @@ def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     for j, (_, J) in enumerate(holds):
         G[3 * j:3 * j + 3] = np.einsum("vij,vjk->ik", J, dense[at[j]])
     lam = np.linalg.lstsq(G, r, rcond=1e-10)[0]
-    x[support] -= np.einsum("nik,k->ni", dense, lam)
-    return x
+    x[np.searchsorted(touched, support)] -= np.einsum("nik,k->ni", dense, lam)
+    x_all[touched] = x
+    return x_all
 
 
 #: A vertex slides along the surface at most this fraction of its smallest incident triangle
