@@ -9,6 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from shapes import bumpy
 
+from meshmark import scan
 from meshmark.carriers import (
     ball_capacities,
     local_carrier,
@@ -21,6 +22,7 @@ from meshmark.embedding import read_carrier
 from meshmark.histogram import embed_bits
 from meshmark.scan import (
     MIN_ENERGY,
+    _balanced,
     _energies,
     _tail_means,
     scan_radii,
@@ -130,6 +132,33 @@ def test_scan_finds_a_marked_carriers_radius_and_sign_from_its_mark(sphere, flip
     truth = read_carrier(W, car, 32, min_count=5, variant="mean", strength=STRENGTH)
     assert np.array_equal(r.erased, truth.erased) and (~r.erased).sum() >= 24
     assert np.array_equal(r.bits[~r.erased], bits[~r.erased])
+
+
+def test_the_starts_are_dealt_out_evenly_and_their_order_changes_nothing(sphere, monkeypatch):
+    # numba splits a prange into equal contiguous blocks: the starts, level by level with the
+    # largest balls last, left one thread most of the work; dealt out largest first, every block
+    # costs about the same — and since each start is scanned on its own, the results are the same
+    r = np.repeat([1.0, 1.25, 1.5625, 1.95, 2.44], [134, 53, 30, 16, 6])
+    cost = r ** 2
+    for threads in (1, 2, 3, 8):
+        perm = _balanced(cost, threads)
+        assert np.array_equal(np.sort(perm), np.arange(r.size))
+        blocks = [cost[b].sum() for b in np.array_split(perm, threads)]
+        assert max(blocks) <= 1.05 * min(blocks)
+    plain = [cost[b].sum() for b in np.array_split(np.arange(r.size), 2)]
+    assert max(plain) > 1.5 * min(plain)
+    V, F, geom = sphere
+    search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
+    R = 0.125 * 1.03 * geom.diagonal
+    c = mean_shift(geom, V[[123]], R)[0]
+    W, _ = _mark_one(geom, V, c, R, np.random.default_rng(2).integers(0, 2, 32))
+    kw = dict(n_bits=32, min_count=5, strength=STRENGTH, min_capacity=160)
+    dealt = scan_radii(geom, W, search, **kw)
+    monkeypatch.setattr(scan, "_balanced", lambda cost, threads: np.arange(len(cost))[::-1])
+    reverse = scan_radii(geom, W, search, **kw)
+    assert len(dealt[0]) >= 1
+    for a, b in zip(dealt, reverse, strict=True):
+        assert np.array_equal(a, b)
 
 
 def test_the_unmarked_surface_gives_the_scan_nothing_to_read(sphere):

@@ -465,7 +465,8 @@ def extract_carriers(V, F, key, params: Params, progress: Progress, until=None) 
     their own, set aside whether they are read or not (:func:`meshmark.detection.budget_groups`),
     so no other reading's corrected p-value depends on them, and a detected reading stays
     detected. Only the scan's own readings go unlisted — on a large mesh the scan costs more
-    than the rest of the detection (igea after 0.1 % noise: ~25 s of ~30 s, docs/speed.md)."""
+    than the rest of the detection (igea marked, after 0.1 % noise: the scan alone 29 s in
+    process, the whole ``meshmark detect`` 7.3 s without it; docs/speed.md "Session 22")."""
     glob = None
     if params.method == "joint":
         if progress:

@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
 from meshmark.carriers import (
     _mode_newton,
@@ -309,6 +309,22 @@ def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n
     return best_e, best_sign, best_R, best_c
 
 
+def _balanced(cost, threads: int) -> np.ndarray:
+    """An order of the tasks (``cost`` each) whose ``threads`` equal contiguous blocks — how numba
+    splits a prange — cost about the same: largest first, each to the cheapest block not full."""
+    cost = np.asarray(cost, dtype=np.float64)
+    t = max(int(threads), 1)
+    sizes = [len(b) for b in np.array_split(np.arange(cost.size), t)]
+    blocks: list[list[int]] = [[] for _ in range(t)]
+    load = np.zeros(t)
+    for i in np.argsort(-cost, kind="stable"):
+        open_ = [b for b in range(t) if len(blocks[b]) < sizes[b]]
+        b = min(open_, key=lambda b: load[b])
+        blocks[b].append(int(i))
+        load[b] += cost[i]
+    return np.asarray([i for b in blocks for i in b], dtype=np.int64)
+
+
 def scan_search(search: LocalSearch, band: tuple[float, float]) -> LocalSearch:
     """The radii the scan covers: from the embedder's band's bottom (× the suspect's diagonal: a
     crop only shrinks the diagonal, so a carrier's radius relative to it only grows) to the pair
@@ -388,10 +404,19 @@ def scan_radii(geom: Geometry, V, search: LocalSearch, *, n_bits: int, min_count
     factors = (1.0 + COARSE_STEP) ** np.arange(-n_side, n_side + 1)
     n_fine = int(round(COARSE_STEP / FINE_STEP))
     q_lo, q_hi = range_quantiles
+    # numba splits a prange into equal contiguous blocks, one per thread, and the starts come level
+    # by level, the largest balls last (igea: one thread's half took 21 s, the other's 8 s); each
+    # start is scanned on its own, so dealing them out largest first and putting the results back
+    # in order changes nothing but the wall time
+    perm = _balanced(r0, get_num_threads())
     e, sign, R, c = _scan(Vs, As, VA, Vr, lo, cell, dims, start, packed,
-                          np.ascontiguousarray(C0), r0, factors, float(search.taper_start),
-                          int(n_bits), float(min_count), float(strength), float(q_lo),
-                          float(1.0 - q_hi), MIN_READ, FINE_STEP, n_fine, PEAKS)
+                          np.ascontiguousarray(C0[perm]), np.ascontiguousarray(r0[perm]), factors,
+                          float(search.taper_start), int(n_bits), float(min_count),
+                          float(strength), float(q_lo), float(1.0 - q_hi), MIN_READ, FINE_STEP,
+                          n_fine, PEAKS)
+    back = np.empty_like(perm)
+    back[perm] = np.arange(perm.size)
+    e, sign, R, c = e[back], sign[back], R[back], c[back]
     # (the scores carry 1e-3 × the coarse share as a tie-break between equal fine shares)
     keep = np.flatnonzero((R > 0) & (e >= min_energy))
     # the followed fixed point converged at the chosen radius (what the carrier is built from)
