@@ -134,7 +134,7 @@ def test_scan_finds_a_marked_carriers_radius_and_sign_from_its_mark(sphere, flip
     assert np.array_equal(r.bits[~r.erased], bits[~r.erased])
 
 
-def test_the_starts_are_dealt_out_evenly_and_their_order_changes_nothing(sphere, monkeypatch):
+def test_the_starts_are_dealt_out_evenly_and_their_order_changes_nothing(monkeypatch):
     # numba splits a prange into equal contiguous blocks: the starts, level by level with the
     # largest balls last, left one thread most of the work; dealt out largest first, every block
     # costs about the same — and since each start is scanned on its own, the results are the same
@@ -147,16 +147,15 @@ def test_the_starts_are_dealt_out_evenly_and_their_order_changes_nothing(sphere,
         assert max(blocks) <= 1.05 * min(blocks)
     plain = [cost[b].sum() for b in np.array_split(np.arange(r.size), 2)]
     assert max(plain) > 1.5 * min(plain)
-    V, F, geom = sphere
+    # every start's best reading (min_energy 0), on a coarser sphere than the module's
+    V, F = bumpy(4, seed=5)
+    geom = geometry(V, F)
     search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
-    R = 0.125 * 1.03 * geom.diagonal
-    c = mean_shift(geom, V[[123]], R)[0]
-    W, _ = _mark_one(geom, V, c, R, np.random.default_rng(2).integers(0, 2, 32))
-    kw = dict(n_bits=32, min_count=5, strength=STRENGTH, min_capacity=160)
-    dealt = scan_radii(geom, W, search, **kw)
+    kw = dict(n_bits=32, min_count=5, strength=STRENGTH, min_capacity=160, min_energy=0.0)
+    dealt = scan_radii(geom, V, search, **kw)
     monkeypatch.setattr(scan, "_balanced", lambda cost, threads: np.arange(len(cost))[::-1])
-    reverse = scan_radii(geom, W, search, **kw)
-    assert len(dealt[0]) >= 1
+    reverse = scan_radii(geom, V, search, **kw)
+    assert len(dealt[0]) >= 5
     for a, b in zip(dealt, reverse, strict=True):
         assert np.array_equal(a, b)
 

@@ -218,13 +218,13 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, min_verti
         if s.warm_iters:
             # a few plain shifts bring many starts onto common tracks; go on with the distinct ones
             c, p, _, _ = _mirrored_pairs(g, c, p, plain=s.warm_iters, iters=s.warm_iters,
-                                          tol=1e-12, **iters)
+                                         tol=1e-12, **iters)
             alive = np.all(np.isfinite(c), axis=1) & np.all(np.isfinite(p), axis=1)
             key = np.round(np.column_stack([c, p])[alive] / (1e-3 * D)).astype(np.int64)
             _, first = np.unique(key, axis=0, return_index=True)
             c, p = c[alive][np.sort(first)], p[alive][np.sort(first)]
         c, p, R, ok = _mirrored_pairs(g, c, p, plain=s.plain_iters,
-                                       iters=s.plain_iters + s.newton_iters, **iters)
+                                      iters=s.plain_iters + s.newton_iters, **iters)
         found_c.append(c[ok])
         found_p.append(p[ok])
         found_R.append(R[ok])
@@ -240,7 +240,7 @@ def find_pairs(geom: Geometry, search: LocalSearch = LocalSearch(), *, min_verti
         # finish on the mesh: from a proxy fixed point, Newton converges in a few steps to the
         # mesh's own (plain shifts first would only crawl there)
         c, p, R, ok = _mirrored_pairs(geom, c, p, plain=s.polish_plain,
-                                       iters=s.polish_plain + s.newton_iters, **iters)
+                                      iters=s.polish_plain + s.newton_iters, **iters)
         c, p, R = c[ok], p[ok], R[ok]
     key = np.round(np.column_stack([c, p]) / (1e-7 * D)).astype(np.int64)
     _, first = np.unique(key, axis=0, return_index=True)
