@@ -36,7 +36,7 @@ from meshmark.seams import weld
 from meshmark.statistics import threshold
 
 __all__ = ["MIN_DETECTABLE_BITS", "Detection", "EmbedReport", "Extraction", "Region", "RegionReport",
-           "analyse", "decide_readings", "detect", "detect_arrays", "detect_from", "embed",
+           "analyse", "decide_readings", "decides", "detect", "detect_arrays", "detect_from", "embed",
            "embed_arrays", "extract", "extract_arrays", "local_extraction", "read_carriers"]
 
 
@@ -176,6 +176,12 @@ def _check_readable(V, F, params: Params) -> None:
             f"a carrier needs at least {params.min_capacity}; nothing could be read")
 
 
+def decides(payload, params: Params = Params()):
+    """The test :func:`extract_arrays` takes as ``until`` when detecting ``payload``: the
+    readings so far detect it (:func:`detect_from`)."""
+    return lambda ext: detect_from(ext, payload, params).detected
+
+
 def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
                   progress: Progress = None, thorough: bool = False) -> Detection:
     """Is ``payload`` in (V, F)? :func:`detect_from` of :func:`extract_arrays`.
@@ -183,7 +189,7 @@ def detect_arrays(V, F, payload, *, key: str | None = None, params: Params = Par
     The radius scan runs only if the readings before it do not already detect the payload (its
     readings could add carriers to the list, never change the decision); ``thorough`` runs it
     whenever the extraction would (every carrier listed, as :func:`extract_arrays` gives)."""
-    until = None if thorough else (lambda ext: detect_from(ext, payload, params).detected)
+    until = None if thorough else decides(payload, params)
     return detect_from(extract_arrays(V, F, key=key, params=params, progress=progress,
                                       until=until), payload, params)
 

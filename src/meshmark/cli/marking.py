@@ -130,7 +130,7 @@ def _cmd_extract(args) -> int:
 def _cmd_detect(args) -> int:
     from meshmark.detection import detect_from
     from meshmark.mesh import load_mesh
-    from meshmark.watermark import extract
+    from meshmark.watermark import decides, extract
 
     params = _params(args)
     bits = _payload_bits(args, params.n_bits)
@@ -141,7 +141,7 @@ def _cmd_detect(args) -> int:
         # the radius scan only where it could decide (its readings never change a positive
         # decision); an evidence report, and --thorough, list every carrier
         thorough = args.thorough or report is not None
-        until = None if thorough else (lambda e: detect_from(e, bits, params).detected)
+        until = None if thorough else decides(bits, params)
         ext = extract(mesh, key=args.key, params=params, progress=update, until=until)
         det = detect_from(ext, bits, params)
         if report is not None:
