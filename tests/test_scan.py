@@ -147,17 +147,45 @@ def test_the_starts_are_dealt_out_evenly_and_their_order_changes_nothing(monkeyp
         assert max(blocks) <= 1.05 * min(blocks)
     plain = [cost[b].sum() for b in np.array_split(np.arange(r.size), 2)]
     assert max(plain) > 1.5 * min(plain)
-    # every start's best reading (min_energy 0), on a coarser sphere than the module's
+    # every start's best reading (min_energy 0, every peak refined), on a coarser sphere than the
+    # module's
     V, F = bumpy(4, seed=5)
     geom = geometry(V, F)
     search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
-    kw = dict(n_bits=32, min_count=5, strength=STRENGTH, min_capacity=160, min_energy=0.0)
+    kw = dict(n_bits=32, min_count=5, strength=STRENGTH, min_capacity=160, min_energy=0.0,
+              fine_gate=0.0)
     dealt = scan_radii(geom, V, search, **kw)
     monkeypatch.setattr(scan, "_balanced", lambda cost, threads: np.arange(len(cost))[::-1])
     reverse = scan_radii(geom, V, search, **kw)
     assert len(dealt[0]) >= 5
     for a, b in zip(dealt, reverse, strict=True):
         assert np.array_equal(a, b)
+
+
+def test_the_fine_pass_gate_skips_only_starts_whose_coarse_share_is_low(sphere):
+    # the gate leaves a marked carrier's reading as it was and drops only starts it does not
+    # refine: every start it keeps reads as without the gate, and on the unmarked sphere it drops
+    # some
+    V, F, geom = sphere
+    search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
+    R = 0.125 * 1.03 * geom.diagonal
+    c = mean_shift(geom, V[[123]], R)[0]
+    W, _ = _mark_one(geom, V, c, R, np.random.default_rng(2).integers(0, 2, 32))
+    kw = dict(n_bits=32, min_count=5, strength=STRENGTH, min_capacity=160)
+    gated = scan_radii(geom, W, search, **kw)
+    every = scan_radii(geom, W, search, fine_gate=0.0, **kw)
+    assert len(gated[0]) >= 1
+    for a, b in zip(gated, every, strict=True):
+        assert np.array_equal(a, b)
+    # unmarked: every start's best reading; those the gate keeps are among the ungated ones
+    gated = scan_radii(geom, V, search, min_energy=0.0, **kw)
+    every = scan_radii(geom, V, search, min_energy=0.0, fine_gate=0.0, **kw)
+    # (many starts climb to one carrier, and the one kept of them may differ by ~1e-6 D)
+    for c, R, f in zip(*gated[:3], strict=True):
+        same = ((np.linalg.norm(every[0] - c, axis=1) < 1e-5 * geom.diagonal)
+                & np.isclose(every[1], R, rtol=1e-9) & (every[2] == f))
+        assert same.any()
+    assert len(gated[0]) < len(every[0])
 
 
 def test_the_unmarked_surface_gives_the_scan_nothing_to_read(sphere):

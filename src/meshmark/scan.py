@@ -62,6 +62,13 @@ NEWTON_REACH = 0.01
 MIN_ENERGY = 0.9
 #: the fewest readable bins a scanned carrier needs (as for detection, 2^-20 ≈ 1e-6)
 MIN_READ = 20
+#: A start is refined only if its best coarse share (bins at |margin| ≥ 0.5) reaches this. Every
+#: carrier the scan read on 24 marked 50 % plane cuts (bunny, elephant, fandisk, dragon: 39
+#: carriers) peaked at ≥ 0.957 on the coarse radii; on the unmarked igea all 238 starts peaked at
+#: ≤ 0.45, and refining them was a third of the scan (28.2 → 18.3 s). On small meshes the coarse
+#: share of an unmarked ball is noisy (bunny: 79 of 88 starts above 0.6), so little is saved there.
+#: Key-blind like the energies, so the null of what is read stays exact.
+FINE_GATE = 0.6
 
 
 @njit(cache=True)
@@ -205,11 +212,12 @@ def _converge(Va, A, lo, cell, dims, start, order, c, R, inner, nxt, tol, iters)
 
 @njit(cache=True, parallel=True)
 def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n_bits, min_count,
-          strength, q_lo, q_hi, min_read, fine_step, n_fine, peaks):
+          strength, q_lo, q_hi, min_read, fine_step, n_fine, peaks, gate):
     """Per start ``C0[s]`` (a fixed point at radius ``r0[s]``): the fixed point followed over the
     radii ``r0[s]·factors`` (ascending, 1 among them), then refined around its ``peaks`` highest
-    coarse energies. Returns per start the best fine energy (the share at ≥ 0.9, the sign's that
-    is higher), its sign (0 the winding's, 1 flipped), radius and centre (radius 0: none read)."""
+    coarse energies if the highest reaches ``gate``. Returns per start the best fine energy (the
+    share at ≥ 0.9, the sign's that is higher), its sign (0 the winding's, 1 flipped), radius and
+    centre (radius 0: none read)."""
     ns = C0.shape[0]
     nf = factors.size
     best_e = np.zeros(ns)
@@ -267,7 +275,8 @@ def _scan(Va, A, VA, Vr, lo, cell, dims, start, order, C0, r0, factors, inner, n
                                 e)
                 if got >= min_read:
                     coarse[f] = max(e[2], e[3]) + 1e-3 * max(e[0], e[1])
-        for _ in range(peaks):
+        # a start whose coarse shares all stay below the gate is not refined
+        for _ in range(peaks if coarse.max() >= gate else 0):
             f = np.argmax(coarse)
             if coarse[f] < 0.0:
                 break
@@ -388,10 +397,11 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
 
 def scan_radii(geom: Geometry, V, search: LocalSearch, *, n_bits: int, min_count: float,
                strength: float, range_quantiles=(0.02, 0.9), min_capacity: float = 0.0,
-               min_energy: float = MIN_ENERGY, near=None):
+               min_energy: float = MIN_ENERGY, near=None, fine_gate: float = FINE_GATE):
     """The carriers the radius scan reads on ``geom`` (the analysis surface; bins on the real
     positions ``V``): distinct ``(c, R, flipped)`` whose best mark energy reaches ``min_energy``.
-    ``near``: scan only the modes near these centres (:func:`scan_starts`).
+    ``near``: scan only the modes near these centres (:func:`scan_starts`). ``fine_gate``: the
+    coarse share a start's peak needs to be refined (:data:`FINE_GATE`; 0 refines every peak).
     Returns ``(centres (k, 3), radii (k,), flipped (k,) bool, energies (k,))``."""
     C0, r0 = scan_starts(geom, search, min_capacity=min_capacity, near=near)
     if len(C0) == 0:
@@ -413,7 +423,7 @@ def scan_radii(geom: Geometry, V, search: LocalSearch, *, n_bits: int, min_count
                           np.ascontiguousarray(C0[perm]), np.ascontiguousarray(r0[perm]), factors,
                           float(search.taper_start), int(n_bits), float(min_count),
                           float(strength), float(q_lo), float(1.0 - q_hi), MIN_READ, FINE_STEP,
-                          n_fine, PEAKS)
+                          n_fine, PEAKS, float(fine_gate))
     back = np.empty_like(perm)
     back[perm] = np.arange(perm.size)
     e, sign, R, c = e[back], sign[back], R[back], c[back]
