@@ -236,6 +236,23 @@ def _two_sheets(n: int = 60, gap: float = 0.01):
     return V, np.vstack([F, F[:, ::-1] + n * n])
 
 
+def test_the_starts_are_fixed_points_and_cover_those_plain_shifts_reach(sphere):
+    # the scan follows fixed points: Newton from a few shifts brings every start onto one (or it
+    # is dropped as crawling); every start that 300 plain shifts bring to rest is among them
+    V, F, geom = sphere
+    r = 0.15 * geom.diagonal
+    C = mean_shift(geom, V[::7], r, tol=1e-4, iters=100)
+    P = scan._fixed_points(geom, C, r, 0.7)
+    assert 0 < len(P) < len(C)
+    step = np.linalg.norm(mean_shift(geom, P, r, tol=0.0, iters=1) - P, axis=1)
+    assert step.max() <= scan.CRAWL * r
+    C300 = mean_shift(geom, C, r, tol=1e-9, iters=300)
+    still = np.linalg.norm(mean_shift(geom, C300, r, tol=0.0, iters=1) - C300, axis=1) <= 1e-9 * r
+    assert still.sum() > 0.5 * len(C)
+    near = np.linalg.norm(C300[still][:, None] - P[None], axis=2).min(axis=1)
+    assert near.max() < 1e-4 * r
+
+
 def test_radii_where_the_surface_folds_into_the_ball_are_scanned():
     # every ball around the middle of two close sheets holds twice what a flat disc at the mean
     # vertex density would: the level whose disc is too small but whose balls hold the payload

@@ -39,6 +39,7 @@ from meshmark.carriers import (
     _tapered_members,
     ball_capacities,
     mean_shift,
+    mode_fixed_point,
 )
 from meshmark.search import LocalSearch, _dedupe_points, _voxel_starts, proxy_geometry
 from meshmark.surface import Geometry
@@ -334,6 +335,36 @@ def _balanced(cost, threads: int) -> np.ndarray:
     return np.asarray([i for b in blocks for i in b], dtype=np.int64)
 
 
+#: A start's way onto its fixed point on the mesh, from its mode on the proxy: START_SHIFTS plain
+#: shifts, then at most START_NEWTON Newton steps (taken if they converge within START_REACH × r).
+#: A start Newton does not bring to a fixed point and that one plain shift still moves by more than
+#: CRAWL × r is crawling along a near-degenerate patch and is not followed. Measured on the
+#: unmarked igea: 300 plain shifts left 194 of 238 starts crawling, at 12.7 of the scan's 53.6 s
+#: (under load); on 42 crops of seven marked meshes the scan read the same carriers.
+START_SHIFTS = 30
+START_NEWTON = 8
+START_REACH = 0.05
+CRAWL = 1e-6
+
+
+def _fixed_points(geom: Geometry, C: np.ndarray, r: float, taper_start: float) -> np.ndarray:
+    """The scan's starts at radius ``r`` from points ``C`` a few shifts from their modes: each
+    one's fixed point by Newton steps (quadratic where the shift contracts slowly: on a 50 % cut
+    of the marked bimba, a start 300 plain shifts left crawling held a marked carrier), or the
+    point itself if it is still (one shift moves it by at most ``CRAWL``·r); crawling points,
+    whose track no fixed point anchors, are dropped (:data:`START_SHIFTS`)."""
+    C = mean_shift(geom, C, r, taper_start=taper_start, tol=1e-9, iters=START_SHIFTS)
+    C = C[np.all(np.isfinite(C), axis=1)]
+    if len(C) == 0:
+        return C
+    N = mode_fixed_point(geom, C, r, taper_start=taper_start, iters=START_NEWTON)
+    ok = np.all(np.isfinite(N), axis=1)
+    ok[ok] = np.linalg.norm(N[ok] - C[ok], axis=1) < START_REACH * r
+    step = np.linalg.norm(mean_shift(geom, C, r, taper_start=taper_start, tol=0.0, iters=1) - C,
+                          axis=1)
+    return np.where(ok[:, None], N, C)[ok | (step <= CRAWL * r)]
+
+
 def scan_search(search: LocalSearch, band: tuple[float, float]) -> LocalSearch:
     """The radii the scan covers: from the embedder's band's bottom (× the suspect's diagonal: a
     crop only shrinks the diagonal, so a carrier's radius relative to it only grows) to the pair
@@ -354,7 +385,8 @@ def _near(P, near, r: float) -> np.ndarray:
 def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.0, near=None):
     """The fixed points the scan follows: at every radius ``r`` of the search's grid, the mean-shift
     modes from the search's voxel starts (found on the proxy lumped at ``proxy_cell``·r, as
-    :func:`meshmark.search.find_pairs` does, then converged on the mesh), distinct, whose ball
+    :func:`meshmark.search.find_pairs` does, then converged on the mesh; :func:`_fixed_points`
+    drops those that crawl instead), distinct, whose ball
     at the top of the radii scanned around ``r`` can hold ``min_capacity`` effective vertices.
     ``near``: centres (k, 3) — only the modes within half a grid radius of one of them, from the
     voxel starts within a radius (what the embedder's check of its own carriers needs: each mode
@@ -381,9 +413,8 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
         S = S[_near(S, near, r)]
         C = mean_shift(g, S, r, taper_start=s.taper_start, tol=1e-4, iters=100)
         C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
-        C = mean_shift(geom, C, r, taper_start=s.taper_start, tol=1e-9, iters=300)
         # starts this close follow one track
-        C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
+        C = _dedupe_points(_fixed_points(geom, C, r, s.taper_start), 0.01 * r)
         C = C[_near(C, near, 0.5 * r)]
         if min_capacity > 0 and len(C):
             cap, _ = ball_capacities(geom, C, half * r, taper_start=s.taper_start)
