@@ -15,7 +15,10 @@ step``), in steps of 0.2 %, and measures at each the carrier's *mark energy* —
 readable bins whose statistic sits near an embedding target (``|margin| ≥ 0.5``, both signs of the
 axis); around its two highest peaks it refines in steps of 0.025 % on the sharper share
 (``|margin| ≥ 0.9``). A marked carrier's whole ball reads that share at 0.96–1.00 at its radius
-(bunny, 30 % and 50 % cuts); unmarked fixed points peak at 0.39–0.83.
+(bunny, 30 % and 50 % cuts); unmarked fixed points peak at 0.39–0.83. Two short cuts that change
+no reading measured: a start is refined only if its best coarse share reaches 0.6
+(:data:`FINE_GATE`), and points whose mean shift still crawls where the others have come to rest
+are not followed (:func:`_fixed_points`).
 
 The energies do not depend on the key nor on the payload, so choosing a carrier's radius, its
 sign, and which carriers are read at all by energy (:data:`MIN_ENERGY`) leaves the null of the
