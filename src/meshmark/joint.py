@@ -136,8 +136,13 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
     need = 1.1 * params.min_capacity   # the pair carriers' margin over what the extractor needs
     Cs, rs = [], []
     for f in UNPAIRED_PHASES:
+        # the points 300 plain shifts settle on, as when this choice was measured: with the
+        # scan's Newton starts, modes that plain shifts leave crawling become candidates, and on
+        # bimba one of them displaced a larger carrier and then failed verification (the crop
+        # benchmark's 50 % cuts 15 -> 14 of 20); the scan still follows every carrier chosen
         C, r = scan_starts(geom, replace(search, radius_min=search.radius_min * f,
-                                         radius_max=search.radius_max * f), min_capacity=need)
+                                         radius_max=search.radius_max * f), min_capacity=need,
+                           shifts=300)
         take = (r >= lo * (1 - 1e-9)) & (r < hi)
         Cs.append(C[take])
         rs.append(r[take])

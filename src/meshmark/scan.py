@@ -385,7 +385,8 @@ def _near(P, near, r: float) -> np.ndarray:
     return (np.linalg.norm(P[:, None] - C[None], axis=2) < r).any(axis=1)
 
 
-def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.0, near=None):
+def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.0, near=None,
+                shifts: int | None = None):
     """The fixed points the scan follows: at every radius ``r`` of the search's grid, the mean-shift
     modes from the search's voxel starts (found on the proxy lumped at ``proxy_cell``·r, as
     :func:`meshmark.search.find_pairs` does, then converged on the mesh; :func:`_fixed_points`
@@ -394,6 +395,8 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
     ``near``: centres (k, 3) — only the modes within half a grid radius of one of them, from the
     voxel starts within a radius (what the embedder's check of its own carriers needs: each mode
     is followed on its own, so these are the modes the whole scan would follow there).
+    ``shifts``: converge on the mesh by that many plain shifts instead, keeping crawling points
+    (the rule the embedder's choice of unpaired carriers was measured with).
     Returns ``(starts (s, 3), radii (s,))``."""
     D = geom.diagonal
     s = search
@@ -416,8 +419,13 @@ def scan_starts(geom: Geometry, search: LocalSearch, *, min_capacity: float = 0.
         S = S[_near(S, near, r)]
         C = mean_shift(g, S, r, taper_start=s.taper_start, tol=1e-4, iters=100)
         C = _dedupe_points(C[np.all(np.isfinite(C), axis=1)], 0.01 * r)
+        if shifts is None:
+            C = _fixed_points(geom, C, r, s.taper_start)
+        else:
+            C = mean_shift(geom, C, r, taper_start=s.taper_start, tol=1e-9, iters=shifts)
+            C = C[np.all(np.isfinite(C), axis=1)]
         # starts this close follow one track
-        C = _dedupe_points(_fixed_points(geom, C, r, s.taper_start), 0.01 * r)
+        C = _dedupe_points(C, 0.01 * r)
         C = C[_near(C, near, 0.5 * r)]
         if min_capacity > 0 and len(C):
             cap, _ = ball_capacities(geom, C, half * r, taper_start=s.taper_start)
