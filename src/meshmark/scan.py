@@ -342,8 +342,9 @@ def _balanced(cost, threads: int) -> np.ndarray:
 #: shifts, then at most START_NEWTON Newton steps (taken if they converge within START_REACH × r).
 #: A start Newton does not bring to a fixed point and that one plain shift still moves by more than
 #: CRAWL × r is crawling along a near-degenerate patch and is not followed. Measured on the
-#: unmarked igea: 300 plain shifts left 194 of 238 starts crawling, at 12.7 of the scan's 53.6 s
-#: (under load); on 42 crops of seven marked meshes the scan read the same carriers.
+#: unmarked igea: 300 plain shifts left 194 of 238 starts crawling and took 12.7 s of a 50.4 s
+#: detection (under load); on 42 crops of seven marked meshes the scan read the same carriers
+#: from the new starts (docs/speed.md "Session 23").
 START_SHIFTS = 30
 START_NEWTON = 8
 START_REACH = 0.05
