@@ -6,11 +6,14 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from hypothesis import given
+from hypothesis import strategies as st
 from shapes import bumpy
 
 from meshmark.carriers import mean_shift
 from meshmark.embedding import (
     CarrierSpec,
+    _sorted_union,
     clip_slides,
     embed_local,
     measure,
@@ -240,3 +243,14 @@ def test_held_solve_keeps_the_ball_means_and_is_the_least_change(mesh_and_pairs)
     assert np.allclose(x[S], kkt, atol=1e-9 * np.abs(free).max())
     rest = np.setdiff1d(np.arange(n), S)
     assert np.array_equal(x[rest], free[rest])
+
+
+@given(st.integers(1, 300).flatmap(lambda n: st.tuples(
+    st.just(n), st.lists(st.lists(st.integers(0, n - 1), max_size=40), max_size=4))))
+def test_the_sorted_union_is_numpys_unique(case):
+    # solve_step's touched vertices by a mask: the same array np.unique returns, dtype included
+    n, arrays = case
+    got = _sorted_union(n, [np.asarray(a, dtype=np.int64) for a in arrays])
+    want = np.unique(np.concatenate([np.asarray(a, dtype=np.int64) for a in arrays]
+                                    + [np.empty(0, np.int64)]))
+    assert got.dtype == want.dtype and np.array_equal(got, want)

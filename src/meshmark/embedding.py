@@ -199,6 +199,16 @@ def mean_rows(geom: Geometry, c, R: float, taper_start: float):
     return idx, J
 
 
+def _sorted_union(n: int, index_arrays) -> np.ndarray:
+    """The distinct vertex indices (in ``[0, n)``) of ``index_arrays``, ascending: what
+    ``np.unique`` of their concatenation returns, by a mask — on igea4x (2.1M vertices) the
+    hash-based ``np.unique`` of each step's index arrays took 248 s of a 1 660 s embedding."""
+    mask = np.zeros(n, bool)
+    for idx in index_arrays:
+        mask[np.asarray(idx, dtype=np.int64)] = True
+    return np.flatnonzero(mask)
+
+
 def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     """One linearised joint step (module doc): the per-vertex least-norm displacement.
 
@@ -213,9 +223,7 @@ def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     # Only the vertices some carrier pushes or holds are solved for: elsewhere M = εI and no push,
     # so x = 0 and M⁻¹ = I/ε exactly (most of a large mesh lies in no local carrier: the 3×3
     # inverses of all of igea's vertices took ~0.1 s a step). Per vertex the same solve as before.
-    touched = np.unique(np.concatenate([np.asarray(p[0], dtype=np.int64) for p in pushes]
-                                       + [np.asarray(h[0], dtype=np.int64) for h in holds]
-                                       + [np.empty(0, np.int64)]))
+    touched = _sorted_union(n, [p[0] for p in pushes] + [h[0] for h in holds])
     M = np.broadcast_to(eps * np.eye(3), (touched.size, 3, 3)).copy()
     bvec = np.zeros((touched.size, 3))
     for idx, u, d, t in pushes:
@@ -239,7 +247,7 @@ def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
         Q.append(np.einsum("vij,vkj->vik", Minv[at], J))    # M⁻¹ Jᵀ, (r, 3, 3)
         r[3 * j:3 * j + 3] = np.einsum("vij,vj->i", J, x[at])
     # M⁻¹Aᵀ on the held balls' vertices only (a dense (n, 3, 3k) would be 1 GB at 2M vertices)
-    support = np.unique(np.concatenate([idx for idx, _ in holds]))
+    support = _sorted_union(n, [idx for idx, _ in holds])
     dense = np.zeros((support.size, 3, 3 * k))
     at = [np.searchsorted(support, idx) for idx, _ in holds]
     for j in range(k):
