@@ -364,9 +364,14 @@ def _fixed_points(geom: Geometry, C: np.ndarray, r: float, taper_start: float) -
     N = mode_fixed_point(geom, C, r, taper_start=taper_start, iters=START_NEWTON)
     ok = np.all(np.isfinite(N), axis=1)
     ok[ok] = np.linalg.norm(N[ok] - C[ok], axis=1) < START_REACH * r
-    step = np.linalg.norm(mean_shift(geom, C, r, taper_start=taper_start, tol=0.0, iters=1) - C,
-                          axis=1)
-    return np.where(ok[:, None], N, C)[ok | (step <= CRAWL * r)]
+    # the one-shift test only where Newton did not settle
+    still = ok.copy()
+    if not ok.all():
+        rest = C[~ok]
+        step = np.linalg.norm(mean_shift(geom, rest, r, taper_start=taper_start, tol=0.0,
+                                         iters=1) - rest, axis=1)
+        still[~ok] = step <= CRAWL * r
+    return np.where(ok[:, None], N, C)[still]
 
 
 def scan_search(search: LocalSearch, band: tuple[float, float]) -> LocalSearch:
