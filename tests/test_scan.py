@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from shapes import bumpy
 
 from meshmark import scan
+from meshmark.attacks import noise
 from meshmark.carriers import (
     ball_capacities,
     local_carrier,
@@ -17,11 +18,18 @@ from meshmark.carriers import (
     mean_shift,
     tail_mean,
 )
-from meshmark.detection import budget_groups, search_for
+from meshmark.detection import (
+    budget_groups,
+    detect_from,
+    local_extraction,
+    read_scanned,
+    search_for,
+)
 from meshmark.embedding import read_carrier
 from meshmark.histogram import embed_bits
+from meshmark.params import Params
+from meshmark.payload import scramble
 from meshmark.scan import (
-    MIN_ENERGY,
     _balanced,
     _energies,
     _tail_means,
@@ -126,7 +134,8 @@ def test_scan_finds_a_marked_carriers_radius_and_sign_from_its_mark(sphere, flip
     hit = np.flatnonzero(np.abs(Rs / R - 1) < 5e-4)
     assert hit.size >= 1, (Rs / D, e)
     i = hit[0]
-    assert np.linalg.norm(cs[i] - c) < 1e-3 * R and flipped[i] == flip and e[i] >= MIN_ENERGY
+    # (a whole marked carrier: nearly every bin at 0.9 of its target margin)
+    assert np.linalg.norm(cs[i] - c) < 1e-3 * R and flipped[i] == flip and e[i] >= 0.9
     found = local_carrier(geom, cs[i], cs[i], float(Rs[i]), flip=bool(flipped[i]))
     r = read_carrier(W, found, 32, min_count=5, variant="mean", strength=STRENGTH)
     truth = read_carrier(W, car, 32, min_count=5, variant="mean", strength=STRENGTH)
@@ -172,8 +181,8 @@ def test_the_fine_pass_gate_skips_only_starts_whose_coarse_share_is_low(sphere):
     c = mean_shift(geom, V[[123]], R)[0]
     W, _ = _mark_one(geom, V, c, R, np.random.default_rng(2).integers(0, 2, 32))
     kw = dict(n_bits=32, min_count=5, strength=STRENGTH, min_capacity=160)
-    gated = scan_radii(geom, W, search, **kw)
-    every = scan_radii(geom, W, search, fine_gate=0.0, **kw)
+    gated = scan_radii(geom, W, search, min_energy=0.9, **kw)
+    every = scan_radii(geom, W, search, min_energy=0.9, fine_gate=0.0, **kw)
     assert len(gated[0]) >= 1
     for a, b in zip(gated, every, strict=True):
         assert np.array_equal(a, b)
@@ -188,11 +197,52 @@ def test_the_fine_pass_gate_skips_only_starts_whose_coarse_share_is_low(sphere):
     assert len(gated[0]) < len(every[0])
 
 
-def test_the_unmarked_surface_gives_the_scan_nothing_to_read(sphere):
+def test_every_refined_start_is_read_and_none_of_an_unmarked_surface_detects(sphere):
+    # the scan reads the best carrier of every start it refines, whatever its energy (none of the
+    # unmarked sphere's reaches the old bar of 0.9); each is a reading in the scan's budget group,
+    # and under random keys and payloads none of them detects
     V, F, geom = sphere
     search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
-    assert len(scan_radii(geom, V, search, n_bits=32, min_count=5, strength=STRENGTH,
-                          min_capacity=160)[1]) == 0
+    kw = dict(n_bits=32, min_count=5, strength=STRENGTH, min_capacity=160)
+    assert len(scan_radii(geom, V, search, min_energy=0.9, **kw)[1]) == 0
+    c, R, flipped, e = scan_radii(geom, V, search, **kw)
+    assert len(R) >= 2 and e.max() < 0.9
+    read = read_scanned(V, F, 32, search, min_count=5, strength=STRENGTH, min_capacity=160,
+                        geom=geom)
+    assert len(read) == len(R) and all(r.scanned for r in read)
+    params = Params(n_bits=32)
+    rng = np.random.default_rng(7)
+    for k in range(20):
+        ext = local_extraction(read, f"key-{k}", params)
+        assert len(ext.regions) == len(read)
+        assert not detect_from(ext, rng.integers(0, 2, 32), params).detected
+
+
+def test_a_marked_carrier_that_noise_took_below_the_old_energy_bar_is_read_and_detects(sphere):
+    # after noise a marked carrier's share of bins at 0.9 of the target falls (crop benchmark's
+    # meshes, 0.1 % noise after a crop: 0.45–0.94), below unmarked fixed points' of the same crop;
+    # read whatever its energy, its bits still detect the payload among all the scan's readings
+    V, F, _ = sphere
+    search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
+    D = geometry(V, F).diagonal
+    R = 0.156 * 1.03 * D
+    c = mean_shift(geometry(V, F), V[[123]], R)[0]
+    payload = np.random.default_rng(2).integers(0, 2, 64)
+    W, _ = _mark_one(geometry(V, F), V, c, R, scramble(payload, "k"))
+    W, _ = noise(W, F, 0.02, seed=3)
+    geom = geometry(W, F)
+    kw = dict(n_bits=64, min_count=5, strength=STRENGTH, min_capacity=320)
+    cs, Rs, _, e = scan_radii(geom, W, search, **kw)
+    hit = np.flatnonzero((np.abs(Rs / R - 1) < 2e-3) & (np.linalg.norm(cs - c, axis=1) < 1e-2 * R))
+    assert hit.size == 1 and e[hit[0]] < 0.9
+    assert not (np.abs(scan_radii(geom, W, search, min_energy=0.9, **kw)[1] / R - 1) < 2e-3).any()
+    read = read_scanned(W, F, 64, search, min_count=5, strength=STRENGTH, min_capacity=320,
+                        geom=geom)
+    params = Params(n_bits=64)
+    det = detect_from(local_extraction(read, "k", params), payload, params)
+    assert det.detected and len(det.regions) == len(read) > 10
+    (only,) = [r for r in det.regions if r.detected]
+    assert np.linalg.norm(np.array(only.centre) - cs[hit[0]]) < 1e-6 * R
 
 
 def test_the_scan_has_its_own_share_of_the_budget():

@@ -113,11 +113,12 @@ def read_local(V, F, n_bits: int, search: LocalSearch, *, min_count: float,
 
 
 #: The share of the false-positive budget set aside for the radius scan's readings (method
-#: "local" and "joint" with ``Params.radius_scan``). Its readings are few (only carriers whose
-#: mark energy reaches :data:`meshmark.scan.MIN_ENERGY`; none on the unmarked crops measured) and
-#: those of a mark are whole, reading every bit, so a small share suffices: one reading at 5·10⁻⁸ needs a
-#: correlation of 0.66 (53 of 64 bits). The other groups' p-values must be 5 % lower, which leaves
-#: their 64-bit thresholds τ as they were (0.601 for the global carrier alone, 0.693 over 72
+#: "local" and "joint" with ``Params.radius_scan``). Its readings are the best carrier of each start
+#: the scan refines (10–30 on the crops of the 5–50k-vertex shared meshes, none on the unmarked
+#: igea) and those of a mark read nearly every bit, so a small share suffices: one reading at
+#: 5·10⁻⁸ needs a correlation of 0.66 (53 of 64 bits), among 20 readings τ = 0.70, among 30 0.72
+#: (balanced bits). The other groups' p-values must be 5 % lower, which leaves their 64-bit
+#: thresholds τ as they were (0.601 for the global carrier alone, 0.693 over 72
 #: readings) but moves readings right at the bar: at 10 % method local lost elephant's 8-bit
 #: quantization in the bench grid (a reading corrected to 1.01e-6, 0.96e-6 at 5 %).
 SCAN_SHARE = 0.05
