@@ -6,8 +6,10 @@ For each mesh (default: the crop benchmark's seven from ../shared/meshes) the an
 built and the radius scan (:func:`meshmark.scan.scan_radii`, default parameters) run twice — the
 first call includes numba's load or compile — on the unmarked mesh. Printed: vertices, the
 mean-shift modes followed, the time to find them, the scan's whole time (second call, modes
-included) and the carriers it
-would read (0 expected: none of an unmarked mesh reaches the energy bar).
+included), the carriers it reads (the best one of every start its fine pass refines, whatever its
+energy: :data:`meshmark.scan.MIN_ENERGY`) and, against a random payload under a key, the smallest
+corrected p-value among those readings in the scan's share of the budget and whether any detects
+(none should).
 """
 
 from __future__ import annotations
@@ -19,7 +21,13 @@ import numba
 import numpy as np
 from bench_crop import DEFAULT, mesh_path  # benchmarks/ is on the path
 
-from meshmark.detection import search_for
+from meshmark.detection import (
+    detect_from,
+    local_extraction,
+    read_scanned,
+    scan_share,
+    search_for,
+)
 from meshmark.mesh import load_mesh
 from meshmark.params import Params
 from meshmark.scan import scan_radii, scan_search, scan_starts
@@ -49,8 +57,16 @@ def main() -> None:
         t = time.perf_counter()
         found = scan_radii(geom, V, search, **kw)[1]
         t_scan = time.perf_counter() - t
+        read = read_scanned(V, F, p.n_bits, search, min_count=p.min_bin_count,
+                            strength=p.carrier_strength, range_quantiles=p.range_quantiles,
+                            min_capacity=p.min_capacity, geom=geom)
+        payload = np.random.default_rng(0).integers(0, 2, p.n_bits)
+        det = detect_from(local_extraction(read, "bench-scan", p), payload, p)
+        best = min((r.p_corrected for r in det.regions), default=1.0)
         print(f"{name:16} {len(V):7d} vertices, {len(C0):4d} modes (found in {t_modes:.2f} s), "
-              f"scan {t_scan:.2f} s, carriers read {len(found)}", flush=True)
+              f"scan {t_scan:.2f} s, carriers read {len(found)} (smallest p corrected in the "
+              f"scan's {scan_share(p):.0%} {best:.2g}, detected: {'YES' if det.detected else 'no'})",
+              flush=True)
 
 
 if __name__ == "__main__":

@@ -75,6 +75,25 @@ def test_conjugate_gradients_agree_with_the_factor_also_warm_started():
     assert cg._last is not None and np.array_equal(cg._last[0], W)
 
 
+def test_conjugate_gradients_do_not_depend_on_the_thread_count():
+    # the rows run in parallel in fixed blocks and every dot product is summed block by block in
+    # order: one thread or two give the same bits (the embedder and the extractor must agree)
+    import numba
+
+    V, F = bumpy(sub=3)
+    before = numba.get_num_threads()
+    out = []
+    try:
+        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(threads)
+            out.append(Smoother(F, len(V), 1.0, route="cg")(V))
+    finally:
+        numba.set_num_threads(before)
+    assert np.array_equal(out[0], out[1])
+    _, ref = reference(V, F, 1.0)
+    assert np.abs(out[0] - ref).max() < 1e-9 * np.abs(V).max()
+
+
 def test_conjugate_gradients_that_do_not_converge_fall_back_to_the_factor(monkeypatch):
     V, F = bumpy(sub=2)
     direct = Smoother(F, len(V), 1.0)(V)

@@ -177,8 +177,8 @@ def _choose_unpaired(geom, params: Params, specs: list[CarrierSpec],
     keep = back >= UNPAIRED_STABILITY
     C, r = C[keep], r[keep]
     # readable bins: detected alone among the scan's readings, at its share of the budget (the
-    # scan reads a carrier only at its energy's sign and only when the energy says marked: on a
-    # crop about the marked carriers left whole; counted here as twice every candidate)
+    # scan reads the best carrier of every fixed point it refines, at its energy's sign: 10–30 on
+    # the crop benchmark's crops; counted here as twice every candidate)
     floor = readable_floor(2 * (len(specs) + len(C)), params.n_bits,
                            params.false_positive_rate * scan_share(params))
     ok = []

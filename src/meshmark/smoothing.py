@@ -187,21 +187,117 @@ CG_RTOL = 1e-12
 CG_MAX_ITERATIONS = 3000
 
 
+#: The CG's rows are cut into this many fixed blocks: every dot product is summed within a block in
+#: row order and then over the blocks in block order, so the result does not depend on how many
+#: threads share the blocks.
+CG_BLOCKS = 64
+
+
+@njit(cache=True)
+def _block_of(b, nb, n):
+    return (b * n) // nb, ((b + 1) * n) // nb
+
+
 @njit(cache=True, parallel=True)
-def _matvec3(indptr, indices, data, X, out):
-    for i in prange(X.shape[0]):
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            a = data[k]
-            s0 += a * X[j, 0]
-            s1 += a * X[j, 1]
-            s2 += a * X[j, 2]
-        out[i, 0] = s0
-        out[i, 1] = s1
-        out[i, 2] = s2
+def _cg_start(indptr, indices, data, B, X, R, Z, P, Q, inv_d, part):
+    """R = B − AX, Z = D⁻¹R, P = Z; per block the partial sums of |b|², r·z and |r|²."""
+    n = B.shape[0]
+    nb = part.shape[0]
+    for b in prange(nb):
+        lo, hi = _block_of(b, nb, n)
+        for q in range(9):
+            part[b, q] = 0.0
+        for i in range(lo, hi):
+            d = 0.0
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                j = indices[k]
+                a = data[k]
+                if j == i:
+                    d = a
+                s0 += a * X[j, 0]
+                s1 += a * X[j, 1]
+                s2 += a * X[j, 2]
+            Q[i, 0] = s0
+            Q[i, 1] = s1
+            Q[i, 2] = s2
+            inv_d[i] = 1.0 / d
+            for c in range(3):
+                r = B[i, c] - Q[i, c]
+                z = inv_d[i] * r
+                R[i, c] = r
+                Z[i, c] = z
+                P[i, c] = z
+                part[b, c] += B[i, c] * B[i, c]
+                part[b, 3 + c] += r * z
+                part[b, 6 + c] += r * r
+
+
+@njit(cache=True, parallel=True)
+def _cg_apply(indptr, indices, data, P, Q, part):
+    """Q = AP and per block the partial sums of p·q."""
+    n = P.shape[0]
+    nb = part.shape[0]
+    for b in prange(nb):
+        lo, hi = _block_of(b, nb, n)
+        t0 = 0.0
+        t1 = 0.0
+        t2 = 0.0
+        for i in range(lo, hi):
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                j = indices[k]
+                a = data[k]
+                s0 += a * P[j, 0]
+                s1 += a * P[j, 1]
+                s2 += a * P[j, 2]
+            Q[i, 0] = s0
+            Q[i, 1] = s1
+            Q[i, 2] = s2
+            t0 += P[i, 0] * s0
+            t1 += P[i, 1] * s1
+            t2 += P[i, 2] * s2
+        part[b, 0] = t0
+        part[b, 1] = t1
+        part[b, 2] = t2
+
+
+@njit(cache=True, parallel=True)
+def _cg_step(X, R, Z, P, Q, inv_d, alpha, active, part):
+    """X += αP, R −= αQ, Z = D⁻¹R for the active columns; per block the partial sums of r·z and
+    |r|²."""
+    n = X.shape[0]
+    nb = part.shape[0]
+    for b in prange(nb):
+        lo, hi = _block_of(b, nb, n)
+        for q in range(6):
+            part[b, q] = 0.0
+        for i in range(lo, hi):
+            for c in range(3):
+                if active[c]:
+                    X[i, c] += alpha[c] * P[i, c]
+                    r = R[i, c] - alpha[c] * Q[i, c]
+                    z = inv_d[i] * r
+                    R[i, c] = r
+                    Z[i, c] = z
+                    part[b, c] += r * z
+                    part[b, 3 + c] += r * r
+
+
+@njit(cache=True, parallel=True)
+def _cg_direction(Z, P, beta, active, nb):
+    """P = Z + βP for the active columns."""
+    n = Z.shape[0]
+    for b in prange(nb):
+        lo, hi = _block_of(b, nb, n)
+        for i in range(lo, hi):
+            for c in range(3):
+                if active[c]:
+                    P[i, c] = Z[i, c] + beta[c] * P[i, c]
 
 
 @njit(cache=True)
@@ -209,67 +305,57 @@ def _block_cg(indptr, indices, data, B, X0, rtol, maxiter):
     """``A⁻¹ B`` for the three columns of B at once by Jacobi-preconditioned conjugate gradients
     (A symmetric positive definite, full CSR), from X0: one pass over the matrix per iteration for
     all three, each column with its own step lengths and stopping when its residual is below
-    ``rtol·|b|`` (scipy's rule), after which it is left alone. The dot products run serially, so
-    the result does not depend on the thread count. Returns ``(X, converged)``."""
+    ``rtol·|b|`` (scipy's rule), after which it is left alone. Every pass runs over
+    :data:`CG_BLOCKS` fixed blocks of rows in parallel; each dot product is summed per block and
+    then over the blocks in order, so the result does not depend on the thread count. Returns
+    ``(X, converged)``."""
     n = B.shape[0]
+    nb = max(1, min(CG_BLOCKS, n))
     X = X0.copy()
     R = np.empty((n, 3))
     Z = np.empty((n, 3))
     P = np.empty((n, 3))
     Q = np.empty((n, 3))
     inv_d = np.empty(n)
-    for i in range(n):
-        d = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] == i:
-                d = data[k]
-        inv_d[i] = 1.0 / d
-    _matvec3(indptr, indices, data, X, Q)
+    part = np.empty((nb, 9))
+    _cg_start(indptr, indices, data, B, X, R, Z, P, Q, inv_d, part)
     bnorm = np.zeros(3)
     rz = np.zeros(3)
     rnorm = np.zeros(3)
-    for i in range(n):
+    for b in range(nb):
         for c in range(3):
-            R[i, c] = B[i, c] - Q[i, c]
-            Z[i, c] = inv_d[i] * R[i, c]
-            P[i, c] = Z[i, c]
-            bnorm[c] += B[i, c] * B[i, c]
-            rz[c] += R[i, c] * Z[i, c]
-            rnorm[c] += R[i, c] * R[i, c]
+            bnorm[c] += part[b, c]
+            rz[c] += part[b, 3 + c]
+            rnorm[c] += part[b, 6 + c]
     active = np.empty(3, dtype=np.bool_)
     for c in range(3):
         active[c] = np.sqrt(rnorm[c]) > rtol * np.sqrt(bnorm[c])
+    alpha = np.zeros(3)
+    beta = np.zeros(3)
     for _ in range(maxiter):
         if not (active[0] or active[1] or active[2]):
             return X, True
-        _matvec3(indptr, indices, data, P, Q)
-        pq = np.zeros(3)
-        for i in range(n):
-            for c in range(3):
-                pq[c] += P[i, c] * Q[i, c]
-        alpha = np.zeros(3)
+        _cg_apply(indptr, indices, data, P, Q, part)
         for c in range(3):
-            if active[c]:
-                alpha[c] = rz[c] / pq[c]
-        rz_new = np.zeros(3)
-        rnorm[:] = 0.0
-        for i in range(n):
-            for c in range(3):
-                if active[c]:
-                    X[i, c] += alpha[c] * P[i, c]
-                    R[i, c] -= alpha[c] * Q[i, c]
-                    Z[i, c] = inv_d[i] * R[i, c]
-                    rz_new[c] += R[i, c] * Z[i, c]
-                    rnorm[c] += R[i, c] * R[i, c]
+            pq = 0.0
+            for b in range(nb):
+                pq += part[b, c]
+            alpha[c] = rz[c] / pq if active[c] else 0.0
+        _cg_step(X, R, Z, P, Q, inv_d, alpha, active, part)
         for c in range(3):
-            if active[c]:
-                if np.sqrt(rnorm[c]) <= rtol * np.sqrt(bnorm[c]):
-                    active[c] = False
-                    continue
-                beta = rz_new[c] / rz[c]
-                rz[c] = rz_new[c]
-                for i in range(n):
-                    P[i, c] = Z[i, c] + beta * P[i, c]
+            if not active[c]:
+                continue
+            rz_new = 0.0
+            rn = 0.0
+            for b in range(nb):
+                rz_new += part[b, c]
+                rn += part[b, 3 + c]
+            if np.sqrt(rn) <= rtol * np.sqrt(bnorm[c]):
+                active[c] = False
+                continue
+            beta[c] = rz_new / rz[c]
+            rz[c] = rz_new
+        _cg_direction(Z, P, beta, active, nb)
     return X, not (active[0] or active[1] or active[2])
 
 
