@@ -25,8 +25,8 @@ sign, and which starts are read at all by energy (:data:`FINE_GATE`, :data:`MIN_
 the null of the read bits against a random payload exact: only the carriers read are counted in the
 false-positive correction, in a group of their own (:func:`meshmark.detection.budget_groups`).
 Every refined start's best carrier is read: after a crop *and* noise a marked carrier's share at
-≥ 0.9 falls to 0.45–0.94, below unmarked fixed points' 0.6–0.8 on the same crop, while its bits
-still read at p ≈ 10⁻¹⁴–10⁻¹⁹ (session 24, :data:`MIN_ENERGY`). The energies here
+≥ 0.9 falls to 0.45–0.95, often below unmarked fixed points' of the same crop (up to 0.86), while
+its bits still read at p ≤ 10⁻⁸ (session 24, :data:`MIN_ENERGY`). The energies here
 are computed in one numba pass per radius, the same sums as :func:`meshmark.carriers.local_carrier`
 and :func:`meshmark.histogram.read_bits`; the carriers chosen are then built and read by those
 functions themselves.
@@ -66,12 +66,12 @@ NEWTON_REACH = 0.01
 #: Carriers whose best share of bins at |margin| ≥ 0.9 is below this are not read (nor counted).
 #: 0: every start the fine pass refines (:data:`FINE_GATE`) is read. Until session 24 it was 0.9
 #: (marked whole carriers 0.96–1.00, unmarked fixed points of bunny's plain cuts at most 0.83), but
-#: 0.1 % noise after the crop takes a marked carrier to 0.45–0.94 while unmarked fixed points of
-#: the same crop reach 0.6–0.8, so the bar dropped most marked carriers of noised crops and kept
-#: unmarked ones (seven shared meshes, five 30 % / 50 % plane cuts and ball crops each, then
-#: noise: 41 of 41 marked carriers the scan refined read at p ≤ 10⁻⁸, 11 of them the highest
-#: energy of their crop). Read, each needs p ≤ ~5·10⁻⁸ / k among k readings — for 64 balanced
-#: bits τ = 0.70 among 20 readings, 0.72 among 30, against 0.66 alone.
+#: 0.1 % noise after the crop takes a marked carrier below it (the crop benchmark's seven meshes,
+#: its first five 30 % and 50 % plane cuts and ball crops each, then noise, prototype
+#: /tmp/p24/scan_noise.py: in 77 of the 105 crops some refined fixed point read the payload at
+#: p ≤ 10⁻⁸, at energies 0.45–0.95 and the crop's highest energy in only 32; the unmarked crops'
+#: fixed points reached 0.86). Read, each needs p ≤ ~5·10⁻⁸ / k among k readings (3–34 per crop
+#: there) — for 64 balanced bits τ = 0.69 among 10, 0.72 among 30, against 0.66 alone.
 MIN_ENERGY = 0.0
 #: the fewest readable bins a scanned carrier needs (as for detection, 2^-20 ≈ 1e-6)
 MIN_READ = 20
