@@ -6,10 +6,10 @@ For each mesh (default: the crop benchmark's seven from ../shared/meshes) the an
 built and the radius scan (:func:`meshmark.scan.scan_radii`, default parameters) run twice — the
 first call includes numba's load or compile — on the unmarked mesh. Printed: vertices, the
 mean-shift modes followed, the time to find them, the scan's whole time (second call, modes
-included), the carriers it reads (the best one of every start its fine pass refines, whatever its
+included), the carriers it finds and reads (the best one of every start its fine pass refines, whatever its
 energy: :data:`meshmark.scan.MIN_ENERGY`) and, against a random payload under a key, the smallest
-corrected p-value among those readings in the scan's share of the budget and whether any detects
-(none should).
+p-value among those readings, the level each must reach in the scan's share of the budget, and
+whether any detects (none should).
 """
 
 from __future__ import annotations
@@ -62,11 +62,13 @@ def main() -> None:
                             min_capacity=p.min_capacity, geom=geom)
         payload = np.random.default_rng(0).integers(0, 2, p.n_bits)
         det = detect_from(local_extraction(read, "bench-scan", p), payload, p)
-        best = min((r.p_corrected for r in det.regions), default=1.0)
+        best = min((r.p_value for r in det.regions), default=1.0)
+        level = det.regions[0].level if det.regions else float("nan")
+        verdict = "YES" if det.detected else "no"
         print(f"{name:16} {len(V):7d} vertices, {len(C0):4d} modes (found in {t_modes:.2f} s), "
-              f"scan {t_scan:.2f} s, carriers read {len(found)} (smallest p corrected in the "
-              f"scan's {scan_share(p):.0%} {best:.2g}, detected: {'YES' if det.detected else 'no'})",
-              flush=True)
+              f"scan {t_scan:.2f} s, {len(found)} carriers, {len(read)} readable and read "
+              f"(smallest p {best:.2g}, each needs <= {level:.2g} in the scan's "
+              f"{scan_share(p):.0%} of the budget; detected: {verdict})", flush=True)
 
 
 if __name__ == "__main__":
