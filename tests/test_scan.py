@@ -220,15 +220,14 @@ def test_every_refined_start_is_read_and_none_of_an_unmarked_surface_detects(sph
 
 def test_a_marked_carrier_that_noise_took_below_the_old_energy_bar_is_read_and_detects(sphere):
     # after noise a marked carrier's share of bins at 0.9 of the target falls (crop benchmark's
-    # meshes, 0.1 % noise after a crop: 0.45–0.94), below unmarked fixed points' of the same crop;
-    # read whatever its energy, its bits still detect the payload among all the scan's readings
-    V, F, _ = sphere
+    # meshes, 0.1 % noise after a crop: 0.45–0.95), often below unmarked fixed points' of the same
+    # crop; read whatever its energy, its bits still detect the payload among all the scan's readings
+    V, F, unmarked = sphere
     search = scan_search(search_for((0.1, 0.25)), (0.1, 0.25))
-    D = geometry(V, F).diagonal
-    R = 0.156 * 1.03 * D
-    c = mean_shift(geometry(V, F), V[[123]], R)[0]
+    R = 0.156 * 1.03 * unmarked.diagonal
+    c = mean_shift(unmarked, V[[123]], R)[0]
     payload = np.random.default_rng(2).integers(0, 2, 64)
-    W, _ = _mark_one(geometry(V, F), V, c, R, scramble(payload, "k"))
+    W, _ = _mark_one(unmarked, V, c, R, scramble(payload, "k"))
     W, _ = noise(W, F, 0.02, seed=3)
     geom = geometry(W, F)
     kw = dict(n_bits=64, min_count=5, strength=STRENGTH, min_capacity=320)
