@@ -198,6 +198,23 @@ def _block_of(b, nb, n):
     return (b * n) // nb, ((b + 1) * n) // nb
 
 
+@njit(cache=True)
+def _row_product(indptr, indices, data, X, i, out):
+    """``out[i] = (A X)[i]``: row i of the product, the three columns at once."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for k in range(indptr[i], indptr[i + 1]):
+        j = indices[k]
+        a = data[k]
+        s0 += a * X[j, 0]
+        s1 += a * X[j, 1]
+        s2 += a * X[j, 2]
+    out[i, 0] = s0
+    out[i, 1] = s1
+    out[i, 2] = s2
+
+
 @njit(cache=True, parallel=True)
 def _cg_start(indptr, indices, data, B, X, R, Z, P, Q, inv_d, part):
     """R = B − AX, Z = D⁻¹R, P = Z; per block the partial sums of |b|², r·z and |r|²."""
@@ -208,21 +225,11 @@ def _cg_start(indptr, indices, data, B, X, R, Z, P, Q, inv_d, part):
         for q in range(9):
             part[b, q] = 0.0
         for i in range(lo, hi):
+            _row_product(indptr, indices, data, X, i, Q)
             d = 0.0
-            s0 = 0.0
-            s1 = 0.0
-            s2 = 0.0
             for k in range(indptr[i], indptr[i + 1]):
-                j = indices[k]
-                a = data[k]
-                if j == i:
-                    d = a
-                s0 += a * X[j, 0]
-                s1 += a * X[j, 1]
-                s2 += a * X[j, 2]
-            Q[i, 0] = s0
-            Q[i, 1] = s1
-            Q[i, 2] = s2
+                if indices[k] == i:
+                    d = data[k]
             inv_d[i] = 1.0 / d
             for c in range(3):
                 r = B[i, c] - Q[i, c]
@@ -246,21 +253,10 @@ def _cg_apply(indptr, indices, data, P, Q, part):
         t1 = 0.0
         t2 = 0.0
         for i in range(lo, hi):
-            s0 = 0.0
-            s1 = 0.0
-            s2 = 0.0
-            for k in range(indptr[i], indptr[i + 1]):
-                j = indices[k]
-                a = data[k]
-                s0 += a * P[j, 0]
-                s1 += a * P[j, 1]
-                s2 += a * P[j, 2]
-            Q[i, 0] = s0
-            Q[i, 1] = s1
-            Q[i, 2] = s2
-            t0 += P[i, 0] * s0
-            t1 += P[i, 1] * s1
-            t2 += P[i, 2] * s2
+            _row_product(indptr, indices, data, P, i, Q)
+            t0 += P[i, 0] * Q[i, 0]
+            t1 += P[i, 1] * Q[i, 1]
+            t2 += P[i, 2] * Q[i, 2]
         part[b, 0] = t0
         part[b, 1] = t1
         part[b, 2] = t2
