@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from shapes import bumpy, icosphere
 
@@ -283,6 +285,25 @@ def test_tail_weights_reproduce_tail_mean():
             assert tail_mean(x, w, q, upper) == pytest.approx((take * x).sum() / take.sum())
     assert tail_mean(x, w, 1.0, False) == pytest.approx((w * x).sum() / w.sum())
     assert tail_mean(x, w, 0.1, True) > tail_mean(x, w, 0.1, False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(n=st.integers(1, 2000), seed=st.integers(0, 2**32 - 1), ties=st.booleans(),
+       q=st.sampled_from([0.0, 0.02, 0.1, 0.5, 1.0]), upper=st.booleans())
+def test_tail_weights_sort_only_the_tail_as_a_full_stable_sort_would(n, seed, ties, q, upper):
+    # the tail is selected by a partition and only it is sorted: the weights taken are those of
+    # a stable sort of every element (equal values in index order), also with ties and zeros
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=n)
+    if ties:
+        x = np.round(x, 1)
+    w = rng.uniform(0.0, 2.0, n) * (rng.uniform(size=n) > 0.1)
+    order = np.argsort(-x if upper else x, kind="stable")
+    ws = w[order]
+    cum = np.cumsum(ws)
+    ref = np.zeros(n)
+    ref[order] = np.minimum(ws, np.maximum(q * w.sum() - (cum - ws), 0.0))
+    assert np.array_equal(tail_weights(x, w, q, upper), ref)
 
 
 def test_mode_fixed_point_is_the_mean_shift_fixed_point():

@@ -14,6 +14,7 @@ from meshmark.carriers import mean_shift
 from meshmark.embedding import (
     CarrierSpec,
     _sorted_union,
+    _sym3_inverse,
     clip_slides,
     embed_local,
     measure,
@@ -50,6 +51,22 @@ def test_solve_step_is_cho_radial_move_for_one_carrier(mesh_and_pairs):
     assert np.allclose(x[car.vertices], (d / 1.02)[:, None] * u, atol=1e-15)
     others = np.setdiff1d(np.arange(len(V)), car.vertices)
     assert not x[others].any()
+
+
+def test_the_per_vertex_inverses_are_the_matrices_inverses():
+    # cofactors instead of LAPACK's batched LU: the metric εI + Σ t u uᵀ (u unit, tapers t ≤ 1,
+    # up to a dozen overlapping carriers) is symmetric positive definite with a condition number
+    # of at most (ε + 12)/ε, where the two agree to rounding
+    rng = np.random.default_rng(4)
+    for eps, k in ((0.02, 3), (0.2, 12), (0.02, 12)):
+        u = rng.normal(size=(500, k, 3))
+        u /= np.linalg.norm(u, axis=2)[..., None]
+        t = rng.uniform(size=(500, k))
+        M = eps * np.eye(3) + np.einsum("nk,nki,nkj->nij", t, u, u)
+        X = _sym3_inverse(M)
+        assert np.abs(np.einsum("nij,njk->nik", M, X) - np.eye(3)).max() < 1e-12
+        np.testing.assert_allclose(X, np.linalg.inv(M), rtol=0, atol=1e-12 * np.abs(X).max())
+        assert np.array_equal(X, np.swapaxes(X, 1, 2))
 
 
 def test_solve_step_meets_independent_demands_with_least_norm():

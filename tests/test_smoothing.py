@@ -75,6 +75,17 @@ def test_conjugate_gradients_agree_with_the_factor_also_warm_started():
     assert cg._last is not None and np.array_equal(cg._last[0], W)
 
 
+def test_conjugate_gradients_solve_the_shape_wherever_it_lies():
+    # a scan in site coordinates lies far from the origin: the residual is measured about the
+    # centroid, so the surface comes out to the same tolerance of its own size as at the origin
+    V, F = bumpy(sub=3)
+    _, ref = reference(V, F, 1.0)
+    far = np.array([3e4, -2e4, 1e4])
+    S = Smoother(F, len(V), 1.0, route="cg")(V + far) - far
+    size = np.linalg.norm(V.max(0) - V.min(0))
+    assert np.abs(S - ref).max() < 1e-11 * size   # 2e-9 when solved about the origin
+
+
 def test_conjugate_gradients_do_not_depend_on_the_thread_count():
     # the rows run in parallel in fixed blocks and every dot product is summed block by block in
     # order: one thread or two give the same bits (the embedder and the extractor must agree)

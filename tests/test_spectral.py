@@ -64,6 +64,19 @@ def test_hand_computed_triangle():
     np.testing.assert_allclose(np.diag(Q), [-1.25, -0.25, -1.0])
 
 
+def test_lumped_mass_is_the_faces_thirds_bit_for_bit():
+    # the kernel adds each face's sixth of its doubled area to its corners in np.bincount's
+    # order over F.ravel(): the same bits as the array formula, and a third of the areas in sum
+    m = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3)
+    V = np.asarray(m.vertices) + np.random.default_rng(2).normal(scale=0.01, size=m.vertices.shape)
+    F = np.asarray(m.faces, dtype=np.int64)
+    P0 = V[F[:, 0]]
+    dbl = np.linalg.norm(np.cross(V[F[:, 1]] - P0, V[F[:, 2]] - P0), axis=1)
+    ref = np.bincount(F.ravel(), weights=np.repeat(dbl / 6.0, 3), minlength=len(V))
+    assert np.array_equal(lumped_mass(V, F).diagonal(), ref)
+    assert lumped_mass(V, F).diagonal().sum() == pytest.approx(0.5 * dbl.sum())
+
+
 def test_deterministic_bitwise(sphere):
     V, F, lam, H = sphere
     lam2, H2 = eigenpairs(V, F, 16)

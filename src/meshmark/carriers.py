@@ -553,11 +553,30 @@ class Carrier:
 
 def tail_weights(x, w, q: float, upper: bool) -> np.ndarray:
     """Per element, the part of its weight that falls in the lowest (or highest) fraction ``q`` of the
-    weight mass of ``x`` (the element crossing the fraction counts in part)."""
-    order = np.argsort(-x if upper else x, kind="stable")
-    ws = w[order]
-    cum = np.cumsum(ws)
-    take = np.minimum(ws, np.maximum(q * ws.sum() - (cum - ws), 0.0))
+    weight mass of ``x`` (the element crossing the fraction counts in part; among equal values the
+    first in index order first).
+
+    Only the tail is sorted: the smallest ``k`` keys are selected in O(n) (a partition; every key
+    equal to the k-th joins them) and sorted stably, ``k`` grown until their weight reaches the
+    tail's — the order a stable sort of all of ``x`` gives, on its prefix. The embedder measures
+    Cho's whole-mesh range this way at every joint step (igea, 134k vertices: two full sorts took
+    2 s of an embedding)."""
+    key = -x if upper else x
+    n = key.size
+    target = q * w.sum()
+    k = min(n, int(1.25 * q * n) + 256)
+    while True:
+        if k >= n:
+            order = np.argsort(key, kind="stable")
+        else:
+            sel = np.flatnonzero(key <= np.partition(key, k - 1)[k - 1])
+            order = sel[np.argsort(key[sel], kind="stable")]
+        ws = w[order]
+        cum = np.cumsum(ws)
+        if k >= n or cum[-1] >= target:
+            break   # every element after the prefix lies wholly beyond the tail
+        k *= 2
+    take = np.minimum(ws, np.maximum(target - (cum - ws), 0.0))
     out = np.zeros_like(w, dtype=np.float64)
     out[order] = take
     return out

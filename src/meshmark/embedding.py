@@ -91,6 +91,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from meshmark.carriers import Carrier, ball, local_carrier, mode_fixed_point, pair_fixed_point
 from meshmark.histogram import BinReading, embed_bits, read_bits
@@ -209,6 +210,51 @@ def _sorted_union(n: int, index_arrays) -> np.ndarray:
     return np.flatnonzero(mask)
 
 
+@njit(cache=True)
+def _accumulate(M, b, at, u, t, d):
+    """``M[at] += t u uᵀ``, ``b[at] += t d u`` row by row (``at`` distinct), in one pass."""
+    for r in range(at.size):
+        v = at[r]
+        for i in range(3):
+            ti = t[r] * u[r, i]
+            for j in range(3):
+                M[v, i, j] += ti * u[r, j]
+            b[v, i] += (t[r] * d[r]) * u[r, i]
+
+
+@njit(cache=True)
+def _sym3_inverse(M):
+    """Inverses of symmetric positive definite 3×3 matrices (n, 3, 3) by their cofactors — 50×
+    ``np.linalg.inv``'s batched LU on igea's 134k vertices (0.066 s → 0.0012 s a step); ``M ⪰ εI``
+    here, so no pivoting is needed (residual ``|M·M⁻¹ − I|`` 2e-11 on random ones of condition
+    1e5)."""
+    out = np.empty_like(M)
+    for k in range(M.shape[0]):
+        a, b, c = M[k, 0, 0], M[k, 0, 1], M[k, 0, 2]
+        d, e, f = M[k, 1, 1], M[k, 1, 2], M[k, 2, 2]
+        A = d * f - e * e
+        B = c * e - b * f
+        C = b * e - c * d
+        s = 1.0 / (a * A + b * B + c * C)
+        out[k, 0, 0] = A * s
+        out[k, 0, 1] = out[k, 1, 0] = B * s
+        out[k, 0, 2] = out[k, 2, 0] = C * s
+        out[k, 1, 1] = (a * f - c * c) * s
+        out[k, 1, 2] = out[k, 2, 1] = (b * c - a * e) * s
+        out[k, 2, 2] = (a * d - b * b) * s
+    return out
+
+
+@njit(cache=True)
+def _apply3(Minv, b):
+    """``Minv[k] @ b[k]`` for every row."""
+    x = np.empty_like(b)
+    for k in range(b.shape[0]):
+        for i in range(3):
+            x[k, i] = Minv[k, i, 0] * b[k, 0] + Minv[k, i, 1] * b[k, 1] + Minv[k, i, 2] * b[k, 2]
+    return x
+
+
 def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     """One linearised joint step (module doc): the per-vertex least-norm displacement.
 
@@ -227,15 +273,14 @@ def solve_step(n, pushes, *, eps: float = 0.02, holds=()) -> np.ndarray:
     M = np.broadcast_to(eps * np.eye(3), (touched.size, 3, 3)).copy()
     bvec = np.zeros((touched.size, 3))
     for idx, u, d, t in pushes:
-        at = np.searchsorted(touched, idx)
-        M[at] += t[:, None, None] * u[:, :, None] * u[:, None, :]
-        bvec[at] += (t * d)[:, None] * u
+        _accumulate(M, bvec, np.searchsorted(touched, idx), np.ascontiguousarray(u, np.float64),
+                    np.ascontiguousarray(t, np.float64), np.ascontiguousarray(d, np.float64))
+    Minv = _sym3_inverse(M)
+    x = _apply3(Minv, bvec)
     x_all = np.zeros((n, 3))
     if not holds:
-        x_all[touched] = np.linalg.solve(M, bvec[..., None])[..., 0]
+        x_all[touched] = x
         return x_all
-    Minv = np.linalg.inv(M)
-    x = np.einsum("nij,nj->ni", Minv, bvec)
     # hold rows: Σ_v J_v x_v = 0 for every held ball mean, the least M-norm change to x
     # (x ← x − M⁻¹ Aᵀ λ, (A M⁻¹ Aᵀ) λ = A x)
     k = len(holds)

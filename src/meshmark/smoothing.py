@@ -161,9 +161,15 @@ class Smoother:
         U = self.matrix(V)
         if self.route == "cg":
             indptr, indices, src = self._full_pattern()
-            X0 = V.copy() if self._last is None else self._last[1] + (V - self._last[0])
-            S, ok = _block_cg(indptr, indices, U.data[src], V, X0, CG_RTOL, CG_MAX_ITERATIONS)
+            # solved about the centroid: I − λQ maps constants to themselves (Q's rows sum to 0),
+            # so S − o = (I − λQ)⁻¹(V − o) for any o, and CG's relative residual is then one of
+            # the shape, not of where it lies (a scan in site coordinates, 10⁴ × its size from
+            # the origin, would otherwise be solved to 10⁴ × the tolerance of its shape)
+            o = V.mean(axis=0)
+            X0 = V - o if self._last is None else self._last[1] - o + (V - self._last[0])
+            S, ok = _block_cg(indptr, indices, U.data[src], V - o, X0, CG_RTOL, CG_MAX_ITERATIONS)
             if ok:
+                S += o
                 self._last = (V.copy(), S.copy())
                 return S
         import qdldl
