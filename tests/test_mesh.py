@@ -14,10 +14,18 @@ import pytest
 import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from shapes import bumpy
 
 from meshmark.cli import main
 from meshmark.errors import MeshmarkError
-from meshmark.mesh import Mesh, check_mesh, load_mesh, mesh_from_arrays, save_mesh
+from meshmark.mesh import (
+    Mesh,
+    check_mesh,
+    load_mesh,
+    mesh_from_arrays,
+    save_mesh,
+    stored_vertices,
+)
 
 MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 BUNNY = MESHES / "bunny_npm.ply"
@@ -619,3 +627,25 @@ def test_info_does_not_import_scipy(tmp_path):
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stderr.strip().endswith("NOSCIPY"), out.stderr
+
+
+def test_stored_vertices_are_what_the_file_type_keeps(tmp_path):
+    # what save_mesh then load_mesh would give, without writing: float32 in a PLY of 'float',
+    # binary STL and GLB; every digit in a PLY of 'double' and in OBJ
+    V, F = bumpy(2)
+    V = V + 1e4                                   # far from the origin: float32 keeps ~1e-3
+    rng = np.random.default_rng(0)
+    W = V + 1e-4 * rng.normal(size=V.shape)
+    single = tmp_path / "single.ply"
+    trimesh.Trimesh(V, F, process=False).export(single)   # trimesh writes 'property float'
+    mesh = load_mesh(single)
+    f32 = W.astype(np.float32).astype(np.float64)
+    assert np.array_equal(stored_vertices(mesh.with_vertices(W), single), f32)
+    assert np.array_equal(stored_vertices(mesh.with_vertices(W), tmp_path / "x.stl"), f32)
+    assert np.array_equal(stored_vertices(mesh.with_vertices(W), tmp_path / "x.glb"), f32)
+    double = tmp_path / "double.ply"
+    save_mesh(mesh_from_arrays(V, F), double)
+    mesh = load_mesh(double)
+    assert np.array_equal(stored_vertices(mesh.with_vertices(W), double), W)
+    assert np.array_equal(stored_vertices(mesh.with_vertices(W), tmp_path / "x.obj"), W)
+    assert not (tmp_path / "x.stl").exists() and not (tmp_path / "x.glb").exists()

@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from shapes import bumpy
 
 from meshmark import attacks
 from meshmark.errors import MeshmarkError
@@ -13,7 +14,14 @@ from meshmark.metrics import surface_distances
 from meshmark.params import Params
 from meshmark.payload import parse_hex, unscramble
 from meshmark.statistics import correlation, threshold
-from meshmark.watermark import detect_from, embed, embed_arrays, extract, extract_arrays
+from meshmark.watermark import (
+    detect_arrays,
+    detect_from,
+    embed,
+    embed_arrays,
+    extract,
+    extract_arrays,
+)
 
 MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 PAPER = ["bunny_12942v", "elephant_12471v", "spot_9511v"]
@@ -337,3 +345,25 @@ def test_key_free_readings_decide_as_the_detector_does():
     assert mine.max_correlation == pytest.approx(theirs.max_correlation)
     assert mine.n_regions == theirs.n_regions
     assert not decide_readings(found, "wrong", bits).detected
+
+
+def _grid_store(V, fraction):
+    """Positions rounded to a grid of ``fraction`` × the diagonal: a file's coarse coordinates."""
+    step = fraction * np.linalg.norm(V.max(0) - V.min(0))
+    return lambda W: np.round(W / step) * step
+
+
+def test_the_mark_is_verified_on_the_positions_the_file_holds():
+    # float32 coordinates far from the origin keep ~1e-3 of the shape: the embedder verifies what
+    # the written file holds, returns exactly that, and fails (nothing written) when it holds no
+    # readable mark — instead of reporting the float64 positions it computed
+    V, F = bumpy(3)
+    params = Params(method="global")
+    fine = _grid_store(V, 2e-5)
+    W, report = embed_arrays(V, F, PAYLOAD, params=params, store=fine)
+    assert report.n_marked_regions == 1 and report.all_bits_read_back
+    assert np.array_equal(W, fine(W))
+    assert detect_arrays(W, F, PAYLOAD, params=params).detected
+    for method in ("global", "joint"):
+        with pytest.raises(MeshmarkError):
+            embed_arrays(V, F, PAYLOAD, params=Params(method=method), store=_grid_store(V, 1e-2))

@@ -207,7 +207,7 @@ def _run(task: Task, options: Options) -> dict:
             raise MeshmarkError("batch embed needs --payload, a 'payload' column, or --registry "
                                 "with recipients")
         marked, report = embed(mesh, parse_hex(payload, params.n_bits), key=options.key,
-                               params=params)
+                               params=params, target=out)
         save_mesh(marked, out)
         return {"marked_payload": payload, "carriers": report.n_marked_regions,
                 "output_sha256": _sha256(out)}
@@ -225,7 +225,7 @@ def _run(task: Task, options: Options) -> dict:
                              input_sha256=_sha256(task.input), min_distance=options.min_distance)
         try:
             marked, report = embed(mesh, parse_hex(issued.payload, params.n_bits),
-                                   key=options.key, params=params)
+                                   key=options.key, params=params, target=out)
             save_mesh(marked, out)
             digest = _sha256(out)
             reg.confirm(issued.id, output_name=out.name, output_sha256=digest)

@@ -262,12 +262,14 @@ def _choose_local(geom, params: Params, progress: Progress = None) -> list[Carri
 
 
 def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progress,
-                   chosen: list[CarrierSpec] | None = None):
+                   chosen: list[CarrierSpec] | None = None, store=None):
     """Choose local carriers, embed them (with Cho's global carrier for method "joint") jointly,
     and verify with the blind extractor itself: a carrier is reported marked only when the
     extractor finds it on the marked mesh, reads no bin wrong, and detects the payload in it
     alone (the correction over all readings included). ``chosen``: the local carriers, when a
-    previous attempt on the same mesh chose them (the choice does not depend on how moves turn)."""
+    previous attempt on the same mesh chose them (the choice does not depend on how moves turn).
+    ``store``: the positions as the output file holds them (:func:`meshmark.watermark.embed_arrays`);
+    the verification reads those, and they are what is returned."""
     joint = params.method == "joint"
     # one Smoother for the first analysis surface and every step of the embedding
     smoother = Smoother(F, len(V0), params.local_smoothing)
@@ -311,10 +313,16 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
                           global_strength=params.strength, progress=progress, max_move=limit,
                           tangent_cost=params.tangent_cost, guard=params.bin_guard,
                           **(_JOINT_STEPS if with_global else {}))
-        marked = res.V
+        marked, vgeom = res.V, res.geom
+        if store is not None:
+            marked = np.asarray(store(res.V), dtype=np.float64)
+            if not np.array_equal(marked, res.V):
+                # what the file holds (float32 …) is read, on its own analysis surface
+                vgeom = geometry(analysis_surface(marked, F, params.local_smoothing,
+                                                  smoother=smoother), F)
         if progress:
             progress("verifying with the blind extractor")
-        found = _read_local(marked, F, params, geom=res.geom,
+        found = _read_local(marked, F, params, geom=vgeom,
                             progress=_prefixed(progress, "verifying with the blind extractor"))
         unpaired = [s.centre for s in res.specs if not s.paired]
         if unpaired:
@@ -323,7 +331,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
             # modes near them (each mode is followed on its own: these are what it would read)
             if progress:
                 progress("verifying with the blind extractor: scanning radii")
-            found = found + _read_scanned(marked, F, params, res.geom, near=np.array(unpaired))
+            found = found + _read_scanned(marked, F, params, vgeom, near=np.array(unpaired))
         ext = local_extraction(found, key, params)
         glob = extract_global(marked, F, key, params) if with_global else None
         if glob is not None:
@@ -378,7 +386,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         if progress:
             progress("moves along the surface could not carry the mark: moving radially")
         return embed_carriers(V0, F, bits, bin_bits, key, params.replace(tangent_cost=1.0),
-                              progress, chosen=specs)
+                              progress, chosen=specs, store=store)
     if not reports:
         what = "any carrier" if with_global else "any local carrier"
         hint = "" if joint else "; try --method joint or global"

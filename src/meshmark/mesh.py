@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from meshmark.errors import MeshmarkError
-from meshmark.io import Mesh, load_mesh, mesh_from_arrays, save_mesh
+from meshmark.io import Mesh, load_mesh, mesh_from_arrays, save_mesh, stored_vertices
 from meshmark.io import atomic_write as atomic_write
 from meshmark.io import file_sha256 as file_sha256
 from meshmark.io.core import _check_arrays
@@ -28,6 +28,7 @@ __all__ = [
     "load_mesh",
     "mesh_from_arrays",
     "save_mesh",
+    "stored_vertices",
 ]
 
 

@@ -184,9 +184,10 @@ class _Boosts:
 
 
 def embed_regions(V0, F, bits, bin_bits, key, params: Params,
-                  progress: Progress = None) -> tuple[np.ndarray, EmbedReport]:
+                  progress: Progress = None, store=None) -> tuple[np.ndarray, EmbedReport]:
     """The salient and global methods' closed-loop embedding (module doc) of the key-scrambled
-    ``bin_bits`` (payload ``bits``) on welded, checked arrays; verified by blind detection."""
+    ``bin_bits`` (payload ``bits``) on welded, checked arrays; verified by blind detection, on
+    the positions as ``store`` (the output file) holds them, if given."""
     regions = analyse(V0, F, params, progress=progress)
     if not any(r.capacity >= params.min_capacity for r in regions):
         biggest = max((r.vertices.size for r in regions), default=0)
@@ -206,6 +207,8 @@ def embed_regions(V0, F, bits, bin_bits, key, params: Params,
             progress(f"embedding (pass {passes})")
         # the distortion bound: clipped moves leave some bins short, which the next pass boosts
         marked = clip_moves(_mark(V0, regions, bin_bits, params, boost, surface), V0, limit)
+        if store is not None:
+            marked = np.asarray(store(marked), dtype=np.float64)
         if progress:
             progress(f"verifying (pass {passes})")
         found = analyse(marked, F, params, progress=None)

@@ -27,7 +27,7 @@ from meshmark.detection import (
 from meshmark.embedding import EmbedReport, RegionReport
 from meshmark.errors import MeshmarkError
 from meshmark.joint import decide_readings, embed_carriers, extract_carriers, read_carriers
-from meshmark.mesh import check_arrays, surface_diagonal
+from meshmark.mesh import Mesh, check_arrays, stored_vertices, surface_diagonal
 from meshmark.params import Params
 from meshmark.payload import scramble
 from meshmark.regional import embed_regions, extract_regions, whole_capacity
@@ -41,7 +41,7 @@ __all__ = ["MIN_DETECTABLE_BITS", "Detection", "EmbedReport", "Extraction", "Reg
 
 
 def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
-                 progress: Progress = None) -> tuple[np.ndarray, EmbedReport]:
+                 progress: Progress = None, store=None) -> tuple[np.ndarray, EmbedReport]:
     """Watermark vertex positions (the paper's embedding, §II.B.3).
 
     Parameters
@@ -58,6 +58,10 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
         same position (seams) are welded for the embedding and move identically
         (:mod:`meshmark.seams`).
     report : EmbedReport
+
+    ``store``: ``V -> V`` as the output file will hold it (:func:`meshmark.mesh.stored_vertices`:
+    float32 coordinates, quantized glTF accessors); the mark is verified on, and the positions
+    returned are, what it gives — what a file holds is what the report describes.
     """
     V0, F = check_arrays(V, F)
     bits = payload_bits(payload, params)
@@ -68,17 +72,26 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
             f"{params.false_positive_rate:g} even when every bit reads right: use at least "
             f"{MIN_DETECTABLE_BITS} bits")
     if params.max_rms is not None:
-        return _embed_within_rms(V0, F, payload, key, params, progress)
+        return _embed_within_rms(V0, F, payload, key, params, progress, store)
     welded = weld(V0, F)
     if welded.faces.size == 0:
         raise MeshmarkError("mesh has zero surface area (its faces collapse when coincident "
                             "vertices are welded)")
     if not welded.identity:
-        marked, report = _embed_welded(welded.vertices, welded.faces, payload, key, params, progress)
+        wstore = None
+        if store is not None:
+            # each welded vertex as its first input vertex is stored
+            first = np.empty(welded.vertices.shape[0], dtype=np.int64)
+            first[welded.index[::-1]] = np.arange(welded.index.size)[::-1]
+
+            def wstore(W):
+                return store(welded.unweld(W))[first]
+        marked, report = _embed_welded(welded.vertices, welded.faces, payload, key, params, progress,
+                                       wstore)
         regions = tuple(replace(r, seed_vertex=welded.input_vertex(r.seed_vertex))
                         for r in report.regions)
         return welded.unweld(marked), replace(report, regions=regions)
-    return _embed_welded(V0, F, payload, key, params, progress)
+    return _embed_welded(V0, F, payload, key, params, progress, store)
 
 
 #: ``max_rms``: at most this many embeddings, each at the strength the last one's RMS suggests,
@@ -89,7 +102,7 @@ RMS_ATTEMPTS = 4
 MIN_STRENGTH = 0.01
 
 
-def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress):
+def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress, store=None):
     """Embed within the RMS budget ``params.max_rms``: the RMS surface distance grows about in
     proportion to the strength α (the power map's moves are), so each attempt that measures over
     the budget is repeated at ``α × 0.97 × budget / RMS``; the first within it is kept. The budget
@@ -105,7 +118,8 @@ def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress):
             progress(f"embedding within the RMS budget (attempt {attempt}, strength {strength:.3g})")
         p = params.replace(strength=strength, max_rms=None)
         try:
-            W, report = embed_arrays(V0, F, payload, key=key, params=p, progress=progress)
+            W, report = embed_arrays(V0, F, payload, key=key, params=p, progress=progress,
+                                     store=store)
         except MeshmarkError as exc:
             raise MeshmarkError(
                 f"the mark does not fit the RMS budget of {100 * params.max_rms:g} % of the "
@@ -124,12 +138,12 @@ def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress):
         f"({reached}); nothing written")
 
 
-def _embed_welded(V0, F, payload, key, params: Params, progress: Progress):
+def _embed_welded(V0, F, payload, key, params: Params, progress: Progress, store=None):
     bits = payload_bits(payload, params)
     bin_bits = scramble(bits, key)
     if params.method in ("local", "joint"):
-        return embed_carriers(V0, F, bits, bin_bits, key, params, progress)
-    return embed_regions(V0, F, bits, bin_bits, key, params, progress)
+        return embed_carriers(V0, F, bits, bin_bits, key, params, progress, store=store)
+    return embed_regions(V0, F, bits, bin_bits, key, params, progress, store=store)
 
 
 # --- extraction and detection ------------------------------------------------------------------------
@@ -218,16 +232,28 @@ def _with_vertices(mesh, V):
 
 
 def embed(mesh, payload, *, key: str | None = None, params: Params = Params(),
-          progress: Progress = None):
+          progress: Progress = None, target=None):
     """Watermark a mesh; returns ``(marked_mesh, EmbedReport)``, the marked mesh of the type given.
 
     ``mesh``: a :class:`meshmark.mesh.Mesh` (vertex order, faces, attributes and file structure
     kept for :func:`meshmark.mesh.save_mesh`), a ``trimesh.Trimesh`` (a copy with new vertices; the
     Trimesh should be loaded with ``process=False``, or trimesh may have merged or reordered its
     vertices), or a ``(V, F)`` pair. Only vertex positions change.
+
+    ``target``: the path the marked ``Mesh`` will be saved to (default: the file it was loaded
+    from, i.e. its own format): the mark is verified on the positions that file will hold
+    (:func:`meshmark.mesh.stored_vertices`), and those are returned.
     """
     V, F = _arrays(mesh)
-    W, report = embed_arrays(V, F, payload, key=key, params=params, progress=progress)
+    store = None
+    if isinstance(mesh, Mesh):
+        where = target if target is not None else (
+            mesh.source.path if mesh.source is not None else None)
+        if where is not None:
+            def store(W):
+                return stored_vertices(mesh.with_vertices(W), where)
+    W, report = embed_arrays(V, F, payload, key=key, params=params, progress=progress,
+                             store=store)
     return _with_vertices(mesh, W), report
 
 

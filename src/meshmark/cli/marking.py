@@ -58,7 +58,8 @@ def _cmd_embed(args) -> int:
     update, close = _progress(args)
     try:
         try:
-            marked, report = embed(mesh, bits, key=args.key, params=params, progress=update)
+            marked, report = embed(mesh, bits, key=args.key, params=params, progress=update,
+                                   target=dst)
         finally:
             close()
         save_mesh(marked, dst, **_save_options(args))

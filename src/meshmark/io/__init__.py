@@ -26,6 +26,7 @@ simple formats, :mod:`meshmark.io.dispatch` :func:`load_mesh`, :func:`save_mesh`
 """
 
 from meshmark.io.core import Mesh, atomic_write, file_sha256
-from meshmark.io.dispatch import load_mesh, mesh_from_arrays, save_mesh
+from meshmark.io.dispatch import load_mesh, mesh_from_arrays, save_mesh, stored_vertices
 
-__all__ = ["Mesh", "atomic_write", "file_sha256", "load_mesh", "mesh_from_arrays", "save_mesh"]
+__all__ = ["Mesh", "atomic_write", "file_sha256", "load_mesh", "mesh_from_arrays", "save_mesh",
+           "stored_vertices"]

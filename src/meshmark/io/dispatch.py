@@ -19,7 +19,7 @@ from meshmark.io.off import _load_off, _write_generic_off
 from meshmark.io.ply import _load_ply, _write_generic_ply
 from meshmark.io.stl import _load_stl, _write_generic_stl
 
-__all__ = ["load_mesh", "mesh_from_arrays", "save_mesh"]
+__all__ = ["load_mesh", "mesh_from_arrays", "save_mesh", "stored_vertices"]
 
 _SUFFIX_FORMAT = {".ply": "ply", ".obj": "obj", ".off": "off", ".stl": "stl", ".gltf": "gltf", ".glb": "glb"}
 
@@ -128,18 +128,47 @@ def save_mesh(mesh: Mesh, path, *, recompute_normals: bool = True) -> None:
         raise _fail(path, "output directory does not exist")
     if path.is_dir():
         raise _fail(path, "output path is a directory")
+    data = _encode(mesh, path, fmt, recompute_normals)
+    try:
+        atomic_write(path, data)
+    except OSError as exc:
+        raise _fail(path, f"cannot write file ({exc.strerror or exc})") from None
+
+
+def _encode(mesh: Mesh, path: Path, fmt: str, recompute_normals: bool = True) -> bytes:
+    """The bytes :func:`save_mesh` writes to ``path``."""
+    src = mesh.source
     V = mesh.vertices
     if V.ndim != 2 or V.shape[1] != 3 or not np.all(np.isfinite(V)):
         raise _fail(path, "mesh vertices must be a finite (n, 3) array")
     if fmt in ("gltf", "glb"):
         from meshmark.io.gltf import write_gltf
 
-        data = write_gltf(mesh, path, fmt, recompute_normals=recompute_normals)
-    elif src is not None and src.kind.split("-")[0] == fmt and V.shape == src.vertices.shape:
-        data = _write_faithful(mesh, path)
-    else:
-        data = _write_generic(mesh, fmt)
-    try:
-        atomic_write(path, data)
-    except OSError as exc:
-        raise _fail(path, f"cannot write file ({exc.strerror or exc})") from None
+        return write_gltf(mesh, path, fmt, recompute_normals=recompute_normals)
+    if src is not None and src.kind.split("-")[0] == fmt and V.shape == src.vertices.shape:
+        return _write_faithful(mesh, path)
+    return _write_generic(mesh, fmt)
+
+
+def stored_vertices(mesh: Mesh, path) -> np.ndarray:
+    """The vertex positions that loading ``path`` would give after ``save_mesh(mesh, path)``,
+    without writing it: what the file's coordinate type keeps of ``mesh.vertices`` (float32 in a
+    binary PLY of ``float``, STL and glTF — where an accessor is quantized, its integer grid).
+
+    The embedder verifies its mark on these, so that what it reports is what the written file
+    holds: float32 keeps 7 significant digits, and a scan stored in site coordinates 10⁴ × its
+    size from the origin keeps only 1e-3 of its size — as much as the mark moves vertices."""
+    path = Path(path)
+    fmt = _format_of(path)
+    # (normals are not recomputed: they do not change the positions)
+    back = _LOADERS[fmt](path, _encode(mesh, path, fmt, recompute_normals=False))
+    if back.vertices.shape == mesh.vertices.shape and np.array_equal(back.faces, mesh.faces):
+        return back.vertices
+    if back.faces.shape == mesh.faces.shape:
+        # a format without shared vertices (STL) writes the faces' corners in order; loading it
+        # numbers the distinct corners anew — each vertex is where its corners went
+        out = mesh.vertices.copy()
+        out[mesh.faces.ravel()] = back.vertices[back.faces.ravel()]
+        return out
+    raise _fail(path, f"the {fmt.upper()} writer does not keep this mesh's faces "
+                      f"({len(mesh.faces)} written as {len(back.faces)})")
