@@ -53,6 +53,28 @@ def test_tangent_cost_is_an_embed_option_the_report_states(tmp_path):
     assert main(["detect", str(out), "--payload", PAYLOAD, "--method", "global", "--quiet"]) == 0
 
 
+def test_a_float32_file_far_from_the_origin_holds_the_mark_embed_reports(tmp_path):
+    # float32 at 10⁴ × the mesh's size from the origin keeps ~1e-3 of its size, as much as the
+    # mark moves vertices: verified on the float64 positions, the embedding exited 0 saying every
+    # bit read back and the written file was not detected (correlation −0.17). It is verified on
+    # what the file holds now: exit 0 means the written file carries a detectable mark.
+    import trimesh
+    from shapes import bumpy
+
+    V, F = bumpy(3)
+    src, out = tmp_path / "far.ply", tmp_path / "far-marked.ply"
+    trimesh.Trimesh(V + 1e4 * np.linalg.norm(V.max(0) - V.min(0)), F, process=False).export(src)
+    assert b"property float x" in src.read_bytes()[:300]
+    code = main(["embed", str(src), str(out), "--payload", PAYLOAD, "--method", "global",
+                 "--quiet"])
+    assert code in (0, 2)
+    if code == 0:
+        assert main(["detect", str(out), "--payload", PAYLOAD, "--method", "global",
+                     "--quiet"]) == 0
+    else:
+        assert not out.exists()
+
+
 def test_extract_and_detect_json(marked, capsys):
     out, _ = marked
     assert main(["extract", str(out), "--key", "k", "--json", "--quiet"]) == 0
