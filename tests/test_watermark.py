@@ -367,3 +367,26 @@ def test_the_mark_is_verified_on_the_positions_the_file_holds():
     for method in ("global", "joint"):
         with pytest.raises(MeshmarkError):
             embed_arrays(V, F, PAYLOAD, params=Params(method=method), store=_grid_store(V, 1e-2))
+
+
+def test_a_mesh_far_from_the_origin_is_marked_as_at_its_centre():
+    # site coordinates: 10⁵ × the mesh's size from the origin. Marked and read about its own
+    # centre (the ball kernels' sums of absolute positions lost carriers there: bunny 12 → 10 at
+    # 10⁴, 8 at 10⁶), the moves added to the input's coordinates, centres reported where they lie
+    V, F = bumpy(4)
+    lo, hi = V.min(0), V.max(0)
+    size = np.linalg.norm(hi - lo)
+    near = V - 0.5 * (lo + hi)
+    far = near + 1e5 * size * np.array([0.8, -0.5, 0.3])
+    Wn, rn = embed_arrays(near, F, PAYLOAD, key="k")
+    Wf, rf = embed_arrays(far, F, PAYLOAD, key="k")
+    assert rf.n_marked_regions == rn.n_marked_regions >= 2
+    assert [r.kind for r in rf.regions] == [r.kind for r in rn.regions]
+    for a, b in zip(rn.regions, rf.regions, strict=True):
+        if a.centre is not None:
+            assert np.linalg.norm(np.subtract(b.centre, far[0] - near[0]) - a.centre) < 1e-6 * size
+    still = np.all(Wf == far, axis=1)
+    assert still.any() and np.array_equal(np.all(Wn == near, axis=1), still)
+    det = detect_arrays(Wf, F, PAYLOAD, key="k")
+    assert det.detected and det.n_detected_regions == detect_arrays(Wn, F, PAYLOAD,
+                                                                     key="k").n_detected_regions

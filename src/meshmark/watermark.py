@@ -40,6 +40,33 @@ __all__ = ["MIN_DETECTABLE_BITS", "Detection", "EmbedReport", "Extraction", "Reg
            "embed_arrays", "extract", "extract_arrays", "local_extraction", "read_carriers"]
 
 
+def far_origin(V) -> np.ndarray | None:
+    """The centre of ``V``'s bounding box when it lies farther from the origin than
+    :data:`FAR` × the box's diagonal, else None: such a mesh (a scan in site coordinates) is
+    marked and read about that centre. The method is invariant to translation, but its sums are
+    not: the ball kernels add area-weighted absolute positions, whose rounding grows with the
+    distance from the origin — at 10⁴ × its size a mean-shift fixed point is known to ~1e-9 of its
+    radius, coarser than the Newton steps' tolerance, and bunny_12942v kept 10 of its 12 carriers
+    (8 at 10⁶; ``/tmp/p25/probe_off.py``, session 25). Every shared mesh and asset lies within
+    3 × its diagonal of the origin, and is marked where it lies, as before."""
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    o = 0.5 * (lo + hi)
+    return o if np.linalg.norm(o) > FAR * np.linalg.norm(hi - lo) else None
+
+
+#: :func:`far_origin`'s distance, × the diagonal: the rounding of absolute positions reaches the
+#: kernels' tolerances (1e-12 of a radius, ~1e-13 of the diagonal, summed over hundreds of
+#: vertices) at ~30–100 × the diagonal; far below that nothing is gained and the marks of the
+#: shared meshes would change to rounding (bimba and fandisk lie 2.7 and 2.0 × theirs away).
+FAR = 10.0
+
+
+def _moved_centre(region, o):
+    """A report's region with its carrier centre (if any) moved by ``o``."""
+    c = getattr(region, "centre", None)
+    return region if c is None else replace(region, centre=tuple(float(x) for x in np.add(c, o)))
+
+
 def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Params(),
                  progress: Progress = None, store=None) -> tuple[np.ndarray, EmbedReport]:
     """Watermark vertex positions (the paper's embedding, §II.B.3).
@@ -64,6 +91,17 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
     returned are, what it gives — what a file holds is what the report describes.
     """
     V0, F = check_arrays(V, F)
+    o = far_origin(V0)
+    if o is not None:
+        # marked about the mesh's own centre, the moves added to the input's positions (a vertex
+        # that does not move keeps its coordinates bit for bit); centres reported where they lie
+        Vc = V0 - o
+        cstore = None if store is None else (lambda W: store(V0 + (W - Vc)) - o)
+        Wc, report = embed_arrays(Vc, F, payload, key=key, params=params, progress=progress,
+                                  store=cstore)
+        W = V0 + (Wc - Vc)
+        return (W if store is None else store(W)), replace(report, regions=tuple(
+            _moved_centre(r, o) for r in report.regions))
     bits = payload_bits(payload, params)
     n1 = int(bits.sum())
     if not np.isfinite(threshold(n1, params.n_bits - n1, 1, params.false_positive_rate)):
@@ -163,6 +201,10 @@ def extract_arrays(V, F, *, key: str | None = None, params: Params = Params(),
     radius scan pass it, the scan is skipped (:func:`meshmark.joint.extract_carriers`).
     """
     V, F = check_arrays(V, F)
+    o = far_origin(V)
+    if o is not None:
+        ext = extract_arrays(V - o, F, key=key, params=params, progress=progress, until=until)
+        return replace(ext, regions=tuple(_moved_centre(r, o) for r in ext.regions))
     welded = weld(V, F)     # seams: one surface point, several vertices (meshmark.seams)
     if welded.faces.size == 0:
         raise MeshmarkError("mesh has zero surface area (its faces collapse when coincident "
