@@ -35,7 +35,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
 from threadpoolctl import threadpool_limits
 
 if TYPE_CHECKING:
@@ -43,6 +42,7 @@ if TYPE_CHECKING:
 
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import check_arrays
+from meshmark.surface import vertex_areas_normals
 
 # Near-degenerate triangles: the sine of an angle is floored at this fraction of the product of the
 # two edge lengths (bounds |cot| by ~1e8 instead of inf/NaN); faces whose doubled area is below
@@ -118,32 +118,10 @@ def lumped_mass(V, F) -> sp.dia_matrix:
     scipy.sparse.dia_matrix, (n, n) diagonal.  Vertices used by no face get mass 0.
     """
     V, F = check_arrays(V, F)
-    return sp.diags(_lumped_areas(V, F), format="dia")
-
-
-@njit(cache=True)
-def _lumped_areas(V, F):
-    """The diagonal of :func:`lumped_mass`: the doubled areas exactly as _face_geometry computes
-    them (corner 0), a sixth of each added to its corners in the order ``np.bincount`` over
-    ``F.ravel()`` adds them, so bit for bit its sums (a test compares them) in one pass — the
-    embedder weighs the global carrier by them at every joint step (igea: 44 ms → 3 ms)."""
-    d = np.zeros(V.shape[0])
-    for f in range(F.shape[0]):
-        i, j, k = F[f, 0], F[f, 1], F[f, 2]
-        a0 = V[j, 0] - V[i, 0]
-        a1 = V[j, 1] - V[i, 1]
-        a2 = V[j, 2] - V[i, 2]
-        b0 = V[k, 0] - V[i, 0]
-        b1 = V[k, 1] - V[i, 1]
-        b2 = V[k, 2] - V[i, 2]
-        c0 = a1 * b2 - a2 * b1
-        c1 = a2 * b0 - a0 * b2
-        c2 = a0 * b1 - a1 * b0
-        sixth = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / 6.0
-        d[i] += sixth
-        d[j] += sixth
-        d[k] += sixth
-    return d
+    # one numba pass over the faces (meshmark.surface), the corners' thirds added in np.bincount's
+    # order over F.ravel(): the same bits as that array formula (a test compares them); the
+    # embedder weighs the global carrier by them at every joint step (igea: 32 → 4 ms)
+    return sp.diags(vertex_areas_normals(V, F)[0], format="dia")
 
 
 def _cholespy_opinv(A: sp.csc_matrix) -> LinearOperator:
