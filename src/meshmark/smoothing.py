@@ -166,8 +166,9 @@ class Smoother:
             # the shape, not of where it lies (a scan in site coordinates, 10⁴ × its size from
             # the origin, would otherwise be solved to 10⁴ × the tolerance of its shape)
             o = V.mean(axis=0)
-            X0 = V - o if self._last is None else self._last[1] - o + (V - self._last[0])
-            S, ok = _block_cg(indptr, indices, U.data[src], V - o, X0, CG_RTOL, CG_MAX_ITERATIONS)
+            B = V - o
+            X0 = B.copy() if self._last is None else self._last[1] - o + (V - self._last[0])
+            S, ok = _block_cg(indptr, indices, U.data[src], B, X0, CG_RTOL, CG_MAX_ITERATIONS)
             if ok:
                 S += o
                 self._last = (V.copy(), S.copy())
