@@ -371,8 +371,9 @@ def test_the_mark_is_verified_on_the_positions_the_file_holds():
 
 def test_a_mesh_far_from_the_origin_is_marked_as_at_its_centre():
     # site coordinates: 10⁵ × the mesh's size from the origin. Marked and read about its own
-    # centre (the ball kernels' sums of absolute positions lost carriers there: bunny 12 → 10 at
-    # 10⁴, 8 at 10⁶), the moves added to the input's coordinates, centres reported where they lie
+    # centre (the ball kernels' sums of absolute positions lost carriers there: bunny 12 → 9 at
+    # 10⁴, 5 at 10⁶, benchmarks/bench_far.py), the moves added to the input's coordinates,
+    # centres reported where they lie
     V, F = bumpy(4)
     lo, hi = V.min(0), V.max(0)
     size = np.linalg.norm(hi - lo)

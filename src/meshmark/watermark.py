@@ -46,8 +46,8 @@ def far_origin(V) -> np.ndarray | None:
     marked and read about that centre. The method is invariant to translation, but its sums are
     not: the ball kernels add area-weighted absolute positions, whose rounding grows with the
     distance from the origin — at 10⁴ × its size a mean-shift fixed point is known to ~1e-9 of its
-    radius, coarser than the Newton steps' tolerance, and bunny_12942v kept 10 of its 12 carriers
-    (8 at 10⁶; ``/tmp/p25/probe_off.py``, session 25). Every shared mesh and asset lies within
+    radius, coarser than the Newton steps' tolerance, and bunny_12942v kept 9 of its 12 carriers
+    (5 at 10⁶; ``python benchmarks/bench_far.py`` at commit e02bce3). Every shared mesh and asset lies within
     3 × its diagonal of the origin, and is marked where it lies, as before."""
     lo, hi = V.min(axis=0), V.max(axis=0)
     o = 0.5 * (lo + hi)
