@@ -59,6 +59,10 @@ ALL_ATTACKS = [
     ("mirror", lambda V, F, s: attacks.mirror(V, F, axis=s % 3)),
     ("flip_faces", lambda V, F, s: attacks.flip_faces(V, F)),
     ("stretch", lambda V, F, s: attacks.stretch(V, F, 2.0, axis=s % 3)),
+    ("taubin", lambda V, F, s: attacks.taubin(V, F, 3)),
+    ("cluster", lambda V, F, s: attacks.cluster(V, F, 40)),
+    ("unweld", lambda V, F, s: attacks.unweld(V, F)),
+    ("flip_edges", lambda V, F, s: attacks.flip_edges(V, F, 0.3, seed=s)),
 ]
 
 
@@ -87,7 +91,8 @@ def test_pure_deterministic_and_well_formed(sphere, name, fn):
     assert np.unique(Fa).size == len(Va)
 
 
-@pytest.mark.parametrize("name", ["similarity", "noise", "crop_plane", "crop_ball", "reorder"])
+@pytest.mark.parametrize("name", ["similarity", "noise", "crop_plane", "crop_ball", "reorder",
+                                  "flip_edges"])
 def test_seed_matters(sphere, name):
     fn = dict(ALL_ATTACKS)[name]
     V, F = sphere
@@ -410,12 +415,103 @@ def test_flip_faces_reverses_each_face_and_nothing_else(sphere):
         lambda V, F: attacks.noise(V[:, :2], F, 1),
         lambda V, F: attacks.noise(V, F + len(V), 1),
         lambda V, F: attacks.noise(np.where(V > 0.9, np.nan, V), F, 1),
+        lambda V, F: attacks.taubin(V, F, -1),
+        lambda V, F: attacks.taubin(V, F, 3, lam=0.5, mu=-0.4),
+        lambda V, F: attacks.cluster(V, F, 0),
+        lambda V, F: attacks.cluster(V, F, 1),
+        lambda V, F: attacks.flip_edges(V, F, 1.5),
     ],
 )
 def test_bad_input_raises(sphere, call):
     V, F = sphere
     with pytest.raises(MeshmarkError):
         call(V, F)
+
+
+# --- Taubin smoothing, clustering, triangle soup, edge flips ------------------------------------
+
+
+def test_taubin_smooths_noise_away_without_shrinking():
+    """On a noisy unit sphere, Taubin's λ|μ steps take the noise away and keep the radius, where
+    plain umbrella steps of the same λ shrink it (the reason for the μ step)."""
+    V, F = _sphere(4)
+    noisy, _ = attacks.noise(V, F, 2.0, seed=3)
+    T, G = attacks.taubin(noisy, F, 10)
+    S, _ = attacks.smooth(noisy, F, 10, step=0.5)
+    np.testing.assert_array_equal(G, F)
+    r_noisy, r_t, r_s = (np.linalg.norm(X, axis=1) for X in (noisy, T, S))
+    assert r_t.std() < 0.5 * r_noisy.std()              # most of the noise is gone …
+    assert abs(r_t.mean() - 1.0) < 0.01                 # … and the sphere is as large
+    assert r_s.mean() < r_t.mean() - 0.01               # plain smoothing of that strength shrinks
+
+
+def test_taubin_one_iteration_is_a_shrinking_then_an_inflating_step():
+    V, F = _torus()
+    W, _ = attacks.umbrella_operator(len(V), F)
+    X1 = V + 0.5 * (W @ V - V)
+    X2 = X1 - 0.53 * (W @ X1 - X1)
+    np.testing.assert_allclose(attacks.taubin(V, F, 1)[0], X2, rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(attacks.taubin(V, F, 0)[0], V)
+
+
+def test_clustering_merges_the_vertices_of_each_cube_into_their_mean():
+    V, F = _sphere(4)
+    V2, F2 = attacks.cluster(V, F, 12)
+    assert len(V2) < 0.5 * len(V) and len(F2) < 0.5 * len(F)
+    # every output vertex is the mean of the input vertices of one cube
+    size = 2.0 / 12
+    cube = np.minimum(np.floor((V - V.min(0)) / size).astype(int), 11)
+    for p in V2[:: max(1, len(V2) // 40)]:
+        near = np.linalg.norm(V - p, axis=1) < size * np.sqrt(3)
+        groups = {tuple(c) for c in cube[near]}
+        assert any(np.allclose(V[(cube == g).all(axis=1)].mean(0), p, atol=1e-12) for g in groups)
+    # no face collapsed or repeated
+    assert (F2[:, 0] != F2[:, 1]).all() and (F2[:, 1] != F2[:, 2]).all() and (F2[:, 0] != F2[:, 2]).all()
+    assert len(np.unique(np.sort(F2, axis=1), axis=0)) == len(F2)
+
+
+def test_clustering_finer_than_the_vertices_changes_nothing():
+    V, F = _sphere(3)
+    V2, F2 = attacks.cluster(V, F, 2000)
+    np.testing.assert_array_equal(V2, V)
+    np.testing.assert_array_equal(F2, F)
+
+
+def test_unweld_gives_every_face_its_own_corners():
+    V, F = _torus()
+    V2, F2, vmap = attacks.unweld(V, F, return_map=True)
+    assert V2.shape == (3 * len(F), 3)
+    np.testing.assert_array_equal(V2[F2], V[F])
+    np.testing.assert_array_equal(V2, V[vmap])
+    assert np.bincount(F2.ravel()).max() == 1
+
+
+def _directed_edges(F):
+    return np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("mesh", [_sphere, _torus], ids=["sphere", "torus"])
+def test_edge_flips_retriangulate_a_closed_surface_and_keep_it_closed_and_oriented(mesh):
+    V, F = mesh()
+    V2, F2 = attacks.flip_edges(V, F, 0.3, seed=5)
+    np.testing.assert_array_equal(V2, V)
+    assert F2.shape == F.shape
+    changed = (np.sort(F2, axis=1)[np.lexsort(np.sort(F2, axis=1).T[::-1])]
+               != np.sort(F, axis=1)[np.lexsort(np.sort(F, axis=1).T[::-1])]).any(axis=1).mean()
+    assert changed > 0.2
+    # closed and consistently oriented: every directed edge once, and its reverse once
+    d = _directed_edges(F2)
+    codes = d[:, 0] * len(V) + d[:, 1]
+    assert np.unique(codes).size == codes.size
+    assert np.isin(d[:, 1] * len(V) + d[:, 0], codes).all()
+    # the same surface, no face folded: the area stays, the normals still point outwards (a
+    # sphere's and a torus's faces all face away from the centre line)
+    assert _area(V2, F2) == pytest.approx(_area(V, F), rel=0.02)
+    n = np.cross(V2[F2[:, 1]] - V2[F2[:, 0]], V2[F2[:, 2]] - V2[F2[:, 0]])
+    n0 = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    assert (np.einsum("ij,ij->i", n, V2[F2].mean(1)) > 0).mean() == \
+        pytest.approx((np.einsum("ij,ij->i", n0, V[F].mean(1)) > 0).mean(), abs=0.01)
+    np.testing.assert_array_equal(attacks.flip_edges(V, F, 0.0)[1], F)
 
 
 # --- CLI ------------------------------------------------------------------------------------------
@@ -439,6 +535,23 @@ def test_cli_attack_round_trip(tmp_path):
     np.testing.assert_array_equal(got.faces, F2)
     assert main(["attack", str(src), str(out), "--simplify", "30", "--quiet"]) == 0
     assert abs(load_mesh(out).n_faces - round(0.7 * len(F))) <= 0.01 * len(F)
+    assert main(["attack", str(src), str(out), "--taubin", "3", "--quiet"]) == 0
+    np.testing.assert_allclose(load_mesh(out).vertices, attacks.taubin(V, F, 3)[0], atol=1e-12)
+    assert main(["attack", str(src), str(out), "--unweld", "--quiet"]) == 0
+    soup = load_mesh(out)
+    assert soup.n_vertices == 3 * len(F)
+    np.testing.assert_allclose(soup.vertices[soup.faces], V[F], atol=1e-12)
+    assert main(["attack", str(src), str(out), "--flip-edges", "30", "--seed", "2", "--quiet"]) == 0
+    flipped = load_mesh(out)
+    np.testing.assert_allclose(flipped.vertices, V, atol=1e-12)
+    np.testing.assert_array_equal(flipped.faces, attacks.flip_edges(V, F, 0.3, seed=2)[1])
+    assert main(["attack", str(src), str(out), "--cluster", "4", "--quiet"]) == 0
+    P, G = attacks.cluster(V, F, 4)
+    assert len(P) < len(V)
+    np.testing.assert_allclose(load_mesh(out).vertices, P, atol=1e-12)
+    np.testing.assert_array_equal(load_mesh(out).faces, G)
     # bad input: exit status 2, no traceback
+    assert main(["attack", str(src), str(out), "--flip-edges", "150"]) == 2
+    assert main(["attack", str(src), str(out), "--cluster", "0"]) == 2
     assert main(["attack", str(src), str(out), "--crop", "150"]) == 2
     assert main(["attack", str(src), str(out)]) == 2

@@ -173,6 +173,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reverse every face's orientation (positions unchanged)")
     g.add_argument("--stretch", type=float, metavar="P",
                    help="scale x by 1 + P/100, y and z unchanged (non-uniform scaling)")
+    g.add_argument("--taubin", type=int, metavar="N",
+                   help="N iterations of Taubin smoothing, lambda 0.5 / mu -0.53 (MeshLab's defaults)")
+    g.add_argument("--cluster", type=int, metavar="CELLS",
+                   help="vertex-clustering decimation, CELLS cubes along the longest side")
+    g.add_argument("--unweld", action="store_true",
+                   help="every face its own three vertices (a triangle soup, as STL stores it)")
+    g.add_argument("--flip-edges", type=float, metavar="P",
+                   help="flip P %% of the interior edges at random (the faces re-triangulated)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--noise-dist", choices=["uniform", "gaussian"], default="uniform",
                    help="noise distribution (default uniform, the benchmark's)")

@@ -24,6 +24,8 @@ def _cmd_attack(args) -> int:
         raise MeshmarkError(f"--seed must be a non-negative integer, not {args.seed}")
     if args.smooth is not None and not 0 <= args.smooth <= 100_000:
         raise MeshmarkError(f"--smooth takes 0..100000 iterations, not {args.smooth}")
+    if args.taubin is not None and not 0 <= args.taubin <= 100_000:
+        raise MeshmarkError(f"--taubin takes 0..100000 iterations, not {args.taubin}")
     mesh = load_mesh(args.input)
     V, F, seed = mesh.vertices, mesh.faces, args.seed
     _require_area(V, F, args.input)
@@ -63,6 +65,21 @@ def _cmd_attack(args) -> int:
     elif args.stretch is not None:
         name = f"stretch x by {args.stretch:g} %"
         V2, F2 = attacks.stretch(V, F, args.stretch)
+    elif args.taubin is not None:
+        name = f"Taubin smoothing, {args.taubin} iterations (lambda 0.5, mu -0.53)"
+        V2, F2 = attacks.taubin(V, F, args.taubin)
+    elif args.cluster is not None:
+        name = f"vertex clustering, {args.cluster} cells along the longest side"
+        V2, F2 = attacks.cluster(V, F, args.cluster)   # new vertices: no attributes to carry
+    elif args.unweld:
+        name = "unweld: every face its own corners"
+        V2, F2, vmap = attacks.unweld(V, F, return_map=True)
+    elif args.flip_edges is not None:
+        name = f"flip {args.flip_edges:g}% of the interior edges"
+        if not 0.0 <= args.flip_edges <= 100.0:
+            raise MeshmarkError(f"--flip-edges takes a percentage in [0, 100], got {args.flip_edges:g}")
+        V2, F2 = attacks.flip_edges(V, F, args.flip_edges / 100.0, seed=seed)
+        vmap = np.arange(len(V))  # the same vertices: their attributes carried along
     elif args.flip_faces:
         name = "flip every face's orientation"
         V2, F2 = attacks.flip_faces(V, F)
@@ -72,7 +89,7 @@ def _cmd_attack(args) -> int:
         V2, F2, vmap = attacks.reorder(V, F, seed=seed, return_map=True)
 
     if (args.noise is not None or args.smooth is not None or args.quantize is not None or args.rst
-            or args.mirror is not None or args.stretch is not None):
+            or args.mirror is not None or args.stretch is not None or args.taubin is not None):
         out = mesh.with_vertices(V2)  # only positions moved: keep the file's attributes/structure
     else:
         attrs = ({k: a[vmap] for k, a in mesh.vertex_attributes.items()} if vmap is not None
