@@ -20,9 +20,10 @@ grid, and none was used to choose the method's parameters:
 * ``resample``: midpoint-subdivided, then simplified back by 75 % of the faces.
 
 Printed per operation: the vertex count after it, the RMS and Hausdorff surface distance from the
-marked mesh (× its diagonal; Metro-style, both ways), whether the mark is detected, the best
-correlation, the carriers detected of those read, and whether the unmarked mesh after the same
-operation is detected (a false positive; should never be).
+marked mesh (× its diagonal; Metro-style, both ways — for ``pedestal`` and ``rst+cut+noise`` it
+measures the added box and the similarity transform, not the change to the marked surface),
+whether the mark is detected, the best correlation, the carriers detected of those read, and
+whether the unmarked mesh after the same operation is detected (a false positive; should never be).
 """
 
 from __future__ import annotations
