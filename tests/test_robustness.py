@@ -44,6 +44,11 @@ ATTACKS = {
     "midpoint subdivision": (lambda V, F: attacks.subdivide(V, F), 0.85),
     "plane crop 10 %": (lambda V, F: attacks.crop_plane(V, F, 0.1, seed=2), 0.9),
     "similarity": (lambda V, F: attacks.similarity(V, F, seed=4), 0.99),
+    # what pipelines do outside the bench grid (benchmarks/bench_pipeline.py: 1.00 on spot for each)
+    "triangle soup": (lambda V, F: attacks.unweld(V, F), 0.99),
+    "edge flips 20 %": (lambda V, F: attacks.flip_edges(V, F, 0.2, seed=3), 0.95),
+    "vertex clustering 100": (lambda V, F: attacks.cluster(V, F, 100), 0.95),
+    "Taubin smoothing 1": (lambda V, F: attacks.taubin(V, F, 1), 0.9),
 }
 
 
