@@ -504,6 +504,16 @@ _OPTION_CASES: dict[str, Callable[[Path], list]] = {
     "attack--crop-ball-0": _opt_case("attack", "--crop-ball", "0"),
     "attack--crop-ball-inf": _opt_case("attack", "--crop-ball", "inf"),
     "attack--crop-ball-non-numeric": _opt_case("attack", "--crop-ball", "most"),
+    # --taubin, --cluster, --flip-edges
+    "attack--taubin-negative": _opt_case("attack", "--taubin", "-1"),
+    "attack--taubin-too-many": _opt_case("attack", "--taubin", "100001"),
+    "attack--taubin-non-numeric": _opt_case("attack", "--taubin", "few"),
+    "attack--cluster-0": _opt_case("attack", "--cluster", "0"),
+    "attack-existing--cluster-collapses-every-face": _opt_case("attack-existing", "--cluster", "1"),
+    "attack--cluster-non-numeric": _opt_case("attack", "--cluster", "fine"),
+    "attack--flip-edges-150": _opt_case("attack", "--flip-edges", "150"),
+    "attack-existing--flip-edges-nan": _opt_case("attack-existing", "--flip-edges", "nan"),
+    "attack--flip-edges-non-numeric": _opt_case("attack", "--flip-edges", "some"),
     # --seed
     "attack--seed-negative": _opt_case("attack", "--noise", "1", "--seed", "-1"),
     "attack--seed-non-numeric": _opt_case("attack", "--noise", "1", "--seed", "abc"),
