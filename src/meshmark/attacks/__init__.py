@@ -10,10 +10,11 @@ conventions (Wang et al., "A benchmark for 3D mesh watermarking", SMI 2010):
 * Laplacian smoothing uses the umbrella operator with step λ = 0.03,
 * quantization is to R bits over the bounding box.
 
-Attacks that renumber vertices (cropping, re-ordering, subdivision) accept ``return_map=True`` and
-then also return ``vertex_map``: for each output vertex, the index of the input vertex it came from,
-or ``-1`` for a vertex the attack created. Attacks that only move vertices keep the numbering, so
-their map is the identity and they return none.
+Attacks that renumber vertices (cropping, re-ordering, subdivision, unwelding) accept
+``return_map=True`` and then also return ``vertex_map``: for each output vertex, the index of the
+input vertex it came from, or ``-1`` for a vertex the attack created. Attacks that only move
+vertices or only re-triangulate (edge flips) keep the numbering, so their map is the identity and
+they return none; vertex clustering makes every vertex anew (a mean of several) and has none.
 
 The attacks live in modules by what they do to the mesh (all importable from here):
 :mod:`~meshmark.attacks.moves` (vertices moved, faces kept), :mod:`~meshmark.attacks.resampling`
