@@ -496,9 +496,9 @@ def test_edge_flips_retriangulate_a_closed_surface_and_keep_it_closed_and_orient
     V2, F2 = attacks.flip_edges(V, F, 0.3, seed=5)
     np.testing.assert_array_equal(V2, V)
     assert F2.shape == F.shape
-    changed = (np.sort(F2, axis=1)[np.lexsort(np.sort(F2, axis=1).T[::-1])]
-               != np.sort(F, axis=1)[np.lexsort(np.sort(F, axis=1).T[::-1])]).any(axis=1).mean()
-    assert changed > 0.2
+    before = {tuple(f) for f in np.sort(F, axis=1).tolist()}
+    changed = np.mean([tuple(f) not in before for f in np.sort(F2, axis=1).tolist()])
+    assert changed > 0.2   # a fifth of the faces are new triangles
     # closed and consistently oriented: every directed edge once, and its reverse once
     d = _directed_edges(F2)
     codes = d[:, 0] * len(V) + d[:, 1]

@@ -8,24 +8,35 @@ import scipy.sparse as sp
 from meshmark.errors import MeshmarkError
 
 
-def _check_fraction(x, name: str, *, allow_zero: bool = True) -> float:
+def _check_fraction(x, name: str, *, allow_zero: bool = True, allow_one: bool = False) -> float:
     try:
         x = float(x)
     except (TypeError, ValueError):
         raise MeshmarkError(f"{name} must be a number, got {x!r}") from None
     lo_ok = x >= 0.0 if allow_zero else x > 0.0
-    if not (np.isfinite(x) and lo_ok and x < 1.0):
-        rng = "[0, 1)" if allow_zero else "(0, 1)"
+    hi_ok = x <= 1.0 if allow_one else x < 1.0
+    if not (np.isfinite(x) and lo_ok and hi_ok):
+        rng = ("[" if allow_zero else "(") + "0, 1" + ("]" if allow_one else ")")
         raise MeshmarkError(f"{name} must lie in {rng}, got {x}")
     return x
 
+
+def _whole_number(x, name: str, *, minimum: int = 0) -> int:
+    """``x`` as an int of at least ``minimum`` (iterations, cells), or a one-line error."""
+    try:
+        n = int(x)
+    except (TypeError, ValueError):
+        raise MeshmarkError(f"{name} must be an integer: {x!r}") from None
+    if n < minimum or n != x:
+        least = "a non-negative integer" if minimum == 0 else f"an integer of at least {minimum}"
+        raise MeshmarkError(f"{name} must be {least}: {x}")
+    return n
 
 
 def _face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(
         np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1
     )
-
 
 
 def _keep_faces(V: np.ndarray, F: np.ndarray, keep: np.ndarray):
@@ -43,7 +54,6 @@ def _keep_faces(V: np.ndarray, F: np.ndarray, keep: np.ndarray):
     return V[vertex_map].copy(), new_index[F_kept], vertex_map
 
 
-
 def _unique_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unique undirected edges (e, 2) with e[:,0] < e[:,1], and for each of the 3m half-edges
     (face-major order: (0,1), (1,2), (2,0) of each face) the index of its edge."""
@@ -51,7 +61,6 @@ def _unique_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     he = np.sort(he, axis=1)
     edges, inverse = np.unique(he, axis=0, return_inverse=True)
     return edges, inverse.reshape(-1)
-
 
 
 def umbrella_operator(n: int, F: np.ndarray) -> sp.csr_matrix:
@@ -63,7 +72,6 @@ def umbrella_operator(n: int, F: np.ndarray) -> sp.csr_matrix:
     deg = np.asarray(A.sum(axis=1)).ravel()
     inv = np.divide(1.0, deg, out=np.zeros_like(deg), where=deg > 0)
     return sp.diags(inv) @ A, deg > 0
-
 
 
 def _random_unit_vector(rng: np.random.Generator) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmark.errors import MeshmarkError
+from meshmark.attacks._common import _check_fraction, _unique_edges
 from meshmark.mesh import check_arrays
 
 
@@ -63,19 +63,20 @@ def flip_edges(V, F, fraction, *, seed=0):
     as manifold and as consistently oriented as the input, with as many faces and vertices.
     Returns new (V', F')."""
     V, F = check_arrays(V, F)
-    if not (isinstance(fraction, (int, float, np.floating)) and 0.0 <= float(fraction) <= 1.0):
-        raise MeshmarkError(f"edge-flip fraction must lie in [0, 1], got {fraction!r}")
+    share = _check_fraction(fraction, "edge-flip fraction", allow_one=True)
     F2 = F.copy()
     rng = np.random.default_rng(seed)
-    # every half-edge (a → b) of face f; an interior manifold edge has exactly two, one each way
+    # every half-edge (a → b) of face f, face-major as _unique_edges numbers them; an interior
+    # manifold edge has exactly two, one each way
     he = np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2)
     face_of = np.repeat(np.arange(len(F)), 3)
-    key = np.minimum(he[:, 0], he[:, 1]) * len(V) + np.maximum(he[:, 0], he[:, 1])
-    order = np.argsort(key, kind="stable")
-    k_sorted = key[order]
-    uniq, first, count = np.unique(k_sorted, return_index=True, return_counts=True)
+    pairs, he_edge = _unique_edges(F)
+    order = np.argsort(he_edge, kind="stable")          # the half-edges of each edge, in order
+    count = np.bincount(he_edge, minlength=len(pairs))
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
     interior = np.flatnonzero(count == 2)
-    picks = rng.permutation(interior)[: int(round(float(fraction) * interior.size))]
+    picks = rng.permutation(interior)[: int(round(share * interior.size))]
+    uniq = pairs[:, 0] * len(V) + pairs[:, 1]
     edges = set(uniq.tolist())
     flipped = np.zeros(len(F), dtype=bool)
     for u in picks:

@@ -5,20 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmark.attacks._common import umbrella_operator
+from meshmark.attacks._common import _whole_number, umbrella_operator
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import check_arrays
-
-
-def _iterations(iterations, what: str) -> int:
-    """A non-negative whole number of iterations, or a one-line error."""
-    try:
-        n_it = int(iterations)
-    except (TypeError, ValueError):
-        raise MeshmarkError(f"{what} iterations must be an integer: {iterations!r}") from None
-    if n_it < 0 or n_it != iterations:
-        raise MeshmarkError(f"{what} iterations must be a non-negative integer: {iterations}")
-    return n_it
 
 
 def similarity(V, F, *, rotation=None, translation=None, scale=None, seed=0):
@@ -71,7 +60,6 @@ def similarity(V, F, *, rotation=None, translation=None, scale=None, seed=0):
     return s * (V @ R.T) + t, F.copy()
 
 
-
 def noise(V, F, amplitude_percent, *, distribution="uniform", seed=0):
     """Additive random noise on every vertex coordinate (the benchmark's noise attack).
 
@@ -104,7 +92,6 @@ def noise(V, F, amplitude_percent, *, distribution="uniform", seed=0):
     return V + offset, F.copy()
 
 
-
 def smooth(V, F, iterations, *, step=0.03):
     """Laplacian smoothing with the umbrella operator (the benchmark's smoothing attack).
 
@@ -113,7 +100,7 @@ def smooth(V, F, iterations, *, step=0.03):
     neighbours stay put. Returns new (V', F').
     """
     V, F = check_arrays(V, F)
-    n_it = _iterations(iterations, "smoothing")
+    n_it = _whole_number(iterations, "smoothing iterations")
     lam = float(step)
     if not (np.isfinite(lam) and 0 < lam <= 1):
         raise MeshmarkError(f"smoothing step must lie in (0, 1], got {step}")
@@ -133,7 +120,7 @@ def taubin(V, F, iterations, *, lam=0.5, mu=-0.53):
     Smooth" filter; 10 iterations there) are far stronger per step than the benchmark's λ = 0.03:
     what an artist's "smooth" button does, not a small perturbation. Returns new (V', F')."""
     V, F = check_arrays(V, F)
-    n_it = _iterations(iterations, "Taubin smoothing")
+    n_it = _whole_number(iterations, "Taubin smoothing iterations")
     lam, mu = float(lam), float(mu)
     if not (np.isfinite(lam) and np.isfinite(mu) and 0 < lam <= 1 and -1 <= mu < -lam):
         raise MeshmarkError(f"Taubin smoothing needs 0 < lam <= 1 and -1 <= mu < -lam, got lam {lam}, "
@@ -170,7 +157,6 @@ def quantize(V, F, bits):
     return Vq, F.copy()
 
 
-
 def stretch(V, F, percent, *, axis=0):
     """Non-uniform scaling: the coordinate ``axis`` multiplied by ``1 + percent/100`` about the
     bounding box's centre, the others unchanged (an affine map no similarity undoes; vertex norms,
@@ -185,7 +171,6 @@ def stretch(V, F, percent, *, axis=0):
     mid = 0.5 * (V[:, axis].min() + V[:, axis].max())
     V2[:, axis] = mid + (1.0 + p / 100.0) * (V[:, axis] - mid)
     return V2, F.copy()
-
 
 
 def mirror(V, F, *, axis=0):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmark.attacks._common import _check_fraction, _keep_faces, _unique_edges
+from meshmark.attacks._common import _check_fraction, _keep_faces, _unique_edges, _whole_number
 from meshmark.errors import MeshmarkError
 from meshmark.mesh import check_arrays
 
@@ -58,7 +58,6 @@ def simplify(V, F, fraction_removed, *, method="fast", seed=0):
     return V2, F2
 
 
-
 def subdivide(V, F, *, scheme="midpoint", return_map=False):
     """One step of 1-to-4 subdivision.
 
@@ -107,12 +106,7 @@ def cluster(V, F, cells):
     may be non-manifold where a cube merges two sheets. Output vertices are ordered by the first
     input vertex of their cube. Returns new (V', F')."""
     V, F = check_arrays(V, F)
-    try:
-        cells = int(cells)
-    except (TypeError, ValueError):
-        raise MeshmarkError(f"clustering needs a whole number of cells, got {cells!r}") from None
-    if cells < 1:
-        raise MeshmarkError(f"clustering needs at least 1 cell along the longest side, got {cells}")
+    cells = _whole_number(cells, "clustering cells along the longest side", minimum=1)
     lo = V.min(axis=0)
     size = float((V.max(axis=0) - lo).max()) / cells
     if size <= 0.0:
