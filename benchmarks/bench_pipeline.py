@@ -95,7 +95,11 @@ def operations() -> dict:
     }
 
 
-def run(path: str, method: str) -> str:
+def run(path: str, method: str, suite: str = "bench_pipeline") -> str:
+    """Mark the mesh at ``path`` with ``method``, apply every operation of the module ``suite``'s
+    ``operations()`` to the marked and the unmarked mesh, detect on both; one line per operation."""
+    import importlib
+
     from meshmark.errors import MeshmarkError
     from meshmark.mesh import load_mesh
     from meshmark.metrics import surface_distances
@@ -121,7 +125,7 @@ def run(path: str, method: str) -> str:
         except MeshmarkError:
             return None   # too small to read: not detected
 
-    for op, fn in operations().items():
+    for op, fn in importlib.import_module(suite).operations().items():
         t = time.perf_counter()
         A, G = fn(W, F)
         B, H = fn(V, F)

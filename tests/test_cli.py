@@ -158,6 +158,22 @@ def test_mesh_too_small_for_the_payload(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_a_perfect_sphere_is_refused_saying_why(tmp_path, capsys):
+    # 642 vertices all at one distance from the centre: enough vertices, nothing to write into
+    import trimesh
+
+    from meshmark.mesh import mesh_from_arrays, save_mesh
+
+    s = trimesh.creation.icosphere(subdivisions=3)
+    src = tmp_path / "ball.ply"
+    save_mesh(mesh_from_arrays(s.vertices, s.faces), src)
+    out = tmp_path / "o.ply"
+    assert main(["embed", str(src), str(out), "--payload", PAYLOAD, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "same distance from the centre" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
 def test_subprocess_error_is_one_line_without_traceback(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "meshmark.cli", "detect", str(tmp_path / "nope.ply"), "--payload",

@@ -507,6 +507,29 @@ def test_joint_unmarked_and_wrong_keys_are_not_detected(joint_marked):
     assert not detect_arrays(W, F, bits, key="another key", params=JOINT).detected
 
 
+def test_joint_reads_the_global_carrier_as_measured_where_the_search_locks_onto_rings():
+    # A subdivided cube: its vertices sit on few distinct norms (two per bin), and after 0.1 %
+    # noise the range search can prefer a range that puts a ring of them on a bin edge (its mean
+    # 0 or 1: a large mark energy) — with this payload, key and noise it reads 0.55. The reading
+    # at the mesh's own centroid and tail-mean range still carries the mark
+    # (joint._unsynchronised). Not every draw fails so: over 4 payloads × 4 noise seeds on this
+    # cube both readings detected (docs/taubin.md, "Meshes made of rings").
+    m = trimesh.creation.box()
+    for _ in range(5):
+        m = m.subdivide()
+    V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+    DEFAULT = Params()   # 64 bits
+    bits = np.random.default_rng(0).integers(0, 2, 64)
+    W, _ = embed_arrays(V, F, bits, key="k", params=DEFAULT)
+    det = detect_arrays(*attacks.noise(W, F, 0.1, seed=2), bits, key="k", params=DEFAULT)
+    synced, measured = [r for r in det.regions if r.kind == "global"]
+    assert (synced.partition, measured.partition) == (0, 1)
+    assert measured.detected and measured.correlation >= 0.85
+    assert synced.correlation < measured.correlation - 0.2
+    one = Params(sync_search=0.0, sync_centre=0.0)   # nothing searched: one reading
+    assert [r.kind for r in detect_arrays(W, F, bits, key="k", params=one).regions].count("global") == 1
+
+
 def test_joint_on_a_small_mesh_keeps_its_global_carrier_detected():
     # 2562 vertices: two local carriers of a quarter of the sphere each take bins of the global
     # carrier, which then reads 0.97 (detected, one bin wrong: not reported as marked). The local
@@ -520,5 +543,6 @@ def test_joint_on_a_small_mesh_keeps_its_global_carrier_detected():
     assert report.n_marked_regions >= 1
     det = detect_arrays(W, F, bits, params=Params(method="joint"))
     assert det.detected
-    (glob,) = [r for r in det.regions if r.kind == "global"]
-    assert glob.detected and glob.correlation >= 0.9
+    glob = [r for r in det.regions if r.kind == "global"]   # synchronised, then as measured
+    assert [r.partition for r in glob] == [0, 1]
+    assert max(r.correlation for r in glob if r.detected) >= 0.9

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from meshmark.errors import MeshmarkError
-from meshmark.histogram import bin_of, embed_bits, flatten_bins, read_bits
+from meshmark.histogram import bin_of, distinct_per_bin, embed_bits, flatten_bins, read_bits
 
 
 def test_bins_follow_eq_7_to_10():
@@ -198,3 +198,10 @@ def test_without_a_guard_norms_on_bin_edges_stay_and_a_bad_guard_is_refused():
     rho = rng.uniform(0.0, 1.0, 1000)
     with pytest.raises(MeshmarkError, match="guard band"):
         embed_bits(rho, bits, 0.1, guard=0.3)
+
+
+def test_distinct_norms_are_counted_per_bin():
+    # range [0, 1] in 4 bins: bin 0 one norm five times, bin 1 three distinct, bin 2 none, bin 3
+    # two norms equal within the tolerance and one more; norms outside the range are not counted
+    rho = np.array([0.1] * 5 + [0.3, 0.35, 0.4] + [0.8, 0.8 + 1e-12, 0.9] + [-0.5, 1.5])
+    assert distinct_per_bin(rho, 4, (0.0, 1.0)).tolist() == [1, 3, 0, 2]

@@ -133,3 +133,21 @@ def test_bad_seeds(sphere4, seeds):
     V, F = sphere4
     with pytest.raises(MeshmarkError):
         voronoi_regions(V, F, seeds)
+
+
+def test_ring_note_names_tessellations_the_norm_histogram_cannot_mark():
+    from shapes import bumpy
+
+    from meshmark.params import Params
+    from meshmark.regional import ring_note
+
+    def note(m):
+        return ring_note(np.asarray(m.vertices, float), np.asarray(m.faces, np.int64), Params())
+
+    # a torus of 120 × 48 rings: its vertex norms take 25 values for 64 bins
+    assert "few distinct distances" in note(trimesh.creation.torus(1.0, 0.3, major_sections=120,
+                                                                   minor_sections=48))
+    assert "few distinct distances" in note(trimesh.creation.cylinder(1.0, 3.0, sections=64))
+    assert "same distance" in note(trimesh.creation.icosphere(4))
+    V, F = bumpy(4)
+    assert ring_note(V, F, Params()) == ""   # an irregular surface: nothing to say

@@ -233,6 +233,7 @@ class RegionBits:
     erased: np.ndarray        # (N,) bool
     margin: np.ndarray        # (N,) float, signed: >0 reads 1, ±1 at the embedding target
     partition: int = 0        # 0: the default salient points; k > 0: an alternative count
+    #                           (method joint's global carrier: 0 synchronised, 1 as measured)
     kind: str = "region"      # "region" (salient / global), "global" or "local" (joint)
     centre: tuple | None = None
     radius: float | None = None

@@ -122,6 +122,22 @@ def _prepare(rho, n_bits, rho_range, weights):
     return rho, rho_range, weights, index, normalised, counts
 
 
+def distinct_per_bin(rho, n_bits: int, rho_range: tuple[float, float], rtol: float = 1e-9):
+    """How many distinct norms (equal within ``rtol`` × the range) each of the ``n_bits`` bins holds.
+
+    Cho's map moves every vertex of a bin by a function of where it sits in the bin, so the bin's
+    vertices must spread across it: a bin whose vertices all share one or two norms — the rings of
+    a lathed, extruded or subdivided-primitive tessellation, every vertex of a sphere — cannot
+    take a mark that survives its vertices being jostled, and an empty one not at all.
+    """
+    lo, hi = float(rho_range[0]), float(rho_range[1])
+    index, _ = bin_of(rho, lo, hi, n_bits)
+    inside = index >= 0
+    key = np.round((np.asarray(rho, dtype=np.float64)[inside] - lo) / (rtol * (hi - lo)))
+    pairs = np.unique(np.stack([index[inside].astype(np.float64), key]), axis=1)
+    return np.bincount(pairs[0].astype(np.int64), minlength=n_bits)
+
+
 def effective_counts(index, weights, n_bits) -> np.ndarray:
     """Kish's effective sample size (Σw)²/Σw² per bin: the count for unit weights, fewer when a few
     vertices carry most of the weight. A bin is read only when this reaches ``min_count``."""

@@ -41,7 +41,14 @@ from meshmark.histogram import bin_of, effective_counts
 from meshmark.mesh import surface_diagonal
 from meshmark.params import Params
 from meshmark.payload import to_hex
-from meshmark.regional import analyse, bound_note, extract_regions, read_region, whole_capacity
+from meshmark.regional import (
+    analyse,
+    bound_note,
+    extract_regions,
+    read_region,
+    ring_note,
+    whole_capacity,
+)
 from meshmark.regions import Progress, global_region
 from meshmark.scan import scan_search, scan_starts
 from meshmark.search import choose_carriers, find_pairs, most_separated, readable_floor
@@ -338,15 +345,17 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
             ext = merge_extractions(params.method, glob, ext)
         det = detect_from(ext, bits, params)
         reports = []
-        global_found = glob is not None and det.regions[0].detected
-        if glob is not None:
-            g = glob.regions[0]  # payload order, key undone
-            if not (~g.erased & (g.bits != bits)).any() and det.regions[0].detected:
-                reports.append(RegionReport(
-                    id=0, seed_vertex=-1, n_vertices=g.n_vertices, marked=True,
-                    bits_read_back=int((~g.erased).sum()), erasures=g.erasures, errors=0,
-                    kind="global"))
-        offset = 0 if glob is None else len(glob.regions)
+        n_glob = 0 if glob is None else len(glob.regions)
+        global_found = any(det.regions[i].detected for i in range(n_glob))
+        clean = [g for i, g in enumerate(glob.regions if glob else ())  # payload order, key undone
+                 if det.regions[i].detected and not (~g.erased & (g.bits != bits)).any()]
+        if clean:   # either reading of the global carrier (synchronised, as measured)
+            g = clean[0]
+            reports.append(RegionReport(
+                id=0, seed_vertex=-1, n_vertices=g.n_vertices, marked=True,
+                bits_read_back=int((~g.erased).sum()), erasures=g.erasures, errors=0,
+                kind="global"))
+        offset = n_glob
         tol = 1e-6 * geom.diagonal
         for spec in res.specs:
             # the embedder marks the winding's sign (the extractor reads both)
@@ -393,7 +402,8 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
         raise MeshmarkError(
             f"could not mark {what} so that the blind extractor finds it ({len(specs)} local "
             f"tried{', and the global one' if with_global else ''}"
-            f"{bound_note(params, marked, V0, limit)}); nothing written{hint}")
+            f"{bound_note(params, marked, V0, limit)})"
+            f"{ring_note(V0, F, params) if with_global else ''}; nothing written{hint}")
     report = EmbedReport(
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
         passes=res.steps, regions=tuple(reports),
@@ -462,10 +472,45 @@ def _same_unpaired(found: CarrierSpec, spec: CarrierSpec) -> bool:
                 and abs(found.radius - spec.radius) < tol)
 
 
+def _unsynchronised(params: Params) -> Params | None:
+    """Method "joint"'s second reading of the global carrier: at the centre and norm range the
+    suspect itself gives (area-weighted centroid, tail means), without the synchronisation search
+    (:func:`meshmark.histogram.synchronise`, :func:`~meshmark.histogram.synchronise_centre`);
+    None when the first reading does not search either (the two would be the same).
+
+    Why both. The search maximises the *mark energy* Σ min(|s − ½|, 2α), blind to the payload. On
+    a mesh whose vertices sit on few distinct norms — the rings of a lathed, extruded or
+    subdivided-primitive tessellation — a range or centre that puts a ring on a bin edge drives
+    that bin's mean to 0 or 1, so after 0.1 % noise the search prefers such a spurious range: a
+    subdivided cube (6k vertices, two distinct norms per bin) marked by the default read 0.44
+    synchronised and 1.00 as measured; a torus re-meshed by MeshLab (rings of 120 vertices) could
+    be marked only with neither search. On the shared meshes the search is what carries the global
+    carrier through most smoothing (bimba after 10 steps: 1.00 against 0.41), but the reading as
+    measured is the better one after some attacks (fandisk, 3 Taubin steps: 0.76 against 0.50;
+    spot, 50 smoothing steps: 0.75 against 0.59). Detection takes both, corrected as two readings
+    of the global carrier's share of the budget (:func:`meshmark.detection.budget_groups`)."""
+    if params.sync_search <= 0 and params.sync_centre <= 0:
+        return None
+    return params.replace(sync_search=0.0, sync_centre=0.0)
+
+
+def global_readings(params: Params) -> int:
+    """How many readings of the global carrier method "joint" takes (:func:`extract_global`)."""
+    return 1 if _unsynchronised(global_params(params)) is None else 2
+
+
 def extract_global(V, F, key, params: Params) -> Extraction:
-    """The global carrier's reading inside method "joint" (method "global"'s extraction)."""
-    ext = extract_regions(V, F, key, global_params(params))
-    return replace(ext, regions=tuple(replace(r, kind="global") for r in ext.regions))
+    """The global carrier's readings inside method "joint": method "global"'s extraction (centre and
+    range synchronised), then the same carrier read as measured (:func:`_unsynchronised`,
+    ``partition`` 1)."""
+    gp = global_params(params)
+    ext = extract_regions(V, F, key, gp)
+    regions = [replace(r, kind="global") for r in ext.regions]
+    plain = _unsynchronised(gp)
+    if plain is not None:
+        regions += [replace(r, id=len(regions) + i, kind="global", partition=1)
+                    for i, r in enumerate(extract_regions(V, F, key, plain).regions)]
+    return replace(ext, regions=tuple(regions))
 
 
 def extract_carriers(V, F, key, params: Params, progress: Progress, until=None) -> Extraction:
@@ -506,16 +551,21 @@ def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
     benchmarks, and an adversary's view of the mark (docs/SECURITY.md)."""
     gp = global_params(params)
     (reg,) = analyse(V, F, gp)
-    r, reg = read_region(V, reg, gp)
-    glob = LocalReading(CarrierSpec(reg.centre, reg.centre, float("inf")), int(reg.vertices.size),
-                        r)
-    found, _ = _read_found(V, F, params, [reading_energy(r.margin, r.erased)])
-    return [glob, *found]
+    glob = []
+    for q in (gp, _unsynchronised(gp))[:global_readings(params)]:
+        r, at = read_region(V, reg, q)
+        glob.append(LocalReading(CarrierSpec(at.centre, at.centre, float("inf")),
+                                 int(reg.vertices.size), r))
+    found, _ = _read_found(V, F, params, [reading_energy(g.reading.margin, g.reading.erased)
+                                          for g in glob])
+    return [*glob, *found]
 
 
 def decide_readings(found: list[LocalReading], key: str | None, payload,
                     params: Params = Params()) -> Detection:
     """The detector's decision on readings from :func:`read_carriers` under ``key``."""
     ext = local_extraction(found, key, params)
-    regions = (replace(ext.regions[0], kind="global"), *ext.regions[1:])
+    n = global_readings(params)
+    regions = (*(replace(r, kind="global", partition=i) for i, r in enumerate(ext.regions[:n])),
+               *ext.regions[n:])
     return detect_from(replace(ext, regions=regions), payload_bits(payload, params), params)

@@ -74,7 +74,14 @@ from meshmark.embedding import (
     slide_limits,
 )
 from meshmark.errors import MeshmarkError
-from meshmark.histogram import BinReading, embed_bits, read_bits, synchronise, synchronise_centre
+from meshmark.histogram import (
+    BinReading,
+    distinct_per_bin,
+    embed_bits,
+    read_bits,
+    synchronise,
+    synchronise_centre,
+)
 from meshmark.mesh import surface_diagonal
 from meshmark.params import Params
 from meshmark.payload import key_schedule, to_hex, unscramble
@@ -253,7 +260,7 @@ def embed_regions(V0, F, bits, bin_bits, key, params: Params,
         raise MeshmarkError(
             f"could not embed a {params.n_bits}-bit mark that blind detection finds on this mesh "
             f"({params.method} method, best of {passes} passes{bound_note(params, marked, V0, limit)})"
-            "; nothing written")
+            f"{ring_note(V0, F, params) if params.method == 'global' else ''}; nothing written")
     report = EmbedReport(
         method=params.method, n_bits=params.n_bits, strength=params.strength, payload=to_hex(bits),
         passes=passes, regions=tuple(reports),
@@ -270,6 +277,26 @@ def bound_note(params: Params, marked, V0, limit) -> str:
         return ""
     return (f", within the distortion bound of {100 * params.max_distortion:g} % of the diagonal; "
             "a larger --max-distortion may carry it")
+
+
+def ring_note(V, F, params: Params) -> str:
+    """Why the whole-mesh carrier may hold no mark, when the cause is the tessellation: "; …" when
+    at least half of its bins hold at most two distinct vertex norms (:func:`distinct_per_bin`),
+    else ""."""
+    whole = analyse(V, F, params.replace(method="global", strength=params.strength))
+    lo, hi = whole[0].rho_range if whole else (0.0, 0.0)
+    if not hi - lo > 1e-6 * hi:
+        return ("; every vertex lies at the same distance from the centre (a sphere's "
+                "tessellation): the norm histogram has nothing to write into")
+    reg = whole[0]
+    rho = np.linalg.norm(np.asarray(V, dtype=np.float64)[reg.vertices] - reg.centre, axis=1)
+    per_bin = distinct_per_bin(rho, params.n_bits, reg.rho_range)
+    if (per_bin <= 2).sum() < params.n_bits / 2:
+        return ""
+    return (f"; its vertices lie on few distinct distances from the centre ({int((per_bin == 0).sum())}"
+            f" of the {params.n_bits} bins empty, {int(((per_bin > 0) & (per_bin <= 2)).sum())} "
+            "holding one or two), as the rings of a lathed, extruded or primitive tessellation do; "
+            "an irregular re-meshing of it can be marked")
 
 
 def _read_all(V, F, regions, params: Params) -> tuple[list[BinReading], tuple[Region, ...]]:
