@@ -46,6 +46,8 @@ run smoothing python benchmarks/bench_smoothing.py
 run scale python benchmarks/bench_scale.py --sizes bunny_12942v,dragon,igea
 run far python benchmarks/bench_far.py
 run pipeline python benchmarks/bench_pipeline.py
+run meshlab python benchmarks/bench_meshlab.py
+run shapes python benchmarks/bench_shapes.py --remesh
 run scale-1m python benchmarks/bench_scale.py --sizes igea4x --repeat 1 --timeout 600
 run tangent python benchmarks/bench_tangent.py --costs 1,0.1,0.05
 run crop python benchmarks/bench_crop.py --cuts 20 --method joint

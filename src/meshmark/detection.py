@@ -483,10 +483,11 @@ def _consensus(regions, n_bits: int, always=()) -> dict:
 
 def merge_extractions(method: str, glob: Extraction, local: Extraction) -> Extraction:
     """Method "joint": the global carrier's reading first, then every local carrier's, renumbered;
-    the consensus voted by the global carrier and the marked-looking local ones. Detection corrects
-    over all of them (:func:`detect_from`)."""
+    the consensus voted by the global carrier (its first reading; the second, as measured, like
+    the local ones) and the marked-looking local ones. Detection corrects over all of them
+    (:func:`detect_from`)."""
     regions = [replace(r, id=i) for i, r in enumerate((*glob.regions, *local.regions))]
     return Extraction(method=method, n_bits=glob.n_bits, regions=tuple(regions),
                       keyed=glob.keyed and local.keyed, scan_share=local.scan_share,
                       scan_skipped=local.scan_skipped,
-                      **_consensus(regions, glob.n_bits, always=range(len(glob.regions))))
+                      **_consensus(regions, glob.n_bits, always=range(min(len(glob.regions), 1))))
