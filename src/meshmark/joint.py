@@ -488,15 +488,17 @@ def _unsynchronised(params: Params) -> Params | None:
     carrier through most smoothing (bimba after 10 steps: 1.00 against 0.41), but the reading as
     measured is the better one after some attacks (fandisk, 3 Taubin steps: 0.76 against 0.50;
     spot, 50 smoothing steps: 0.75 against 0.59). Detection takes both, corrected as two readings
-    of the global carrier's share of the budget (:func:`meshmark.detection.budget_groups`)."""
+    of the global carrier's share of the budget (:func:`meshmark.detection.budget_groups`) — or
+    as one where the search did not move (the two readings the same bins: the count of readings
+    depends on the mesh alone, never on the key or payload, as the local carriers' does)."""
     if params.sync_search <= 0 and params.sync_centre <= 0:
         return None
     return params.replace(sync_search=0.0, sync_centre=0.0)
 
 
-def global_readings(params: Params) -> int:
-    """How many readings of the global carrier method "joint" takes (:func:`extract_global`)."""
-    return 1 if _unsynchronised(global_params(params)) is None else 2
+def _same_reading(a, b) -> bool:
+    """Two readings of the same bins (one of them is then not read again)."""
+    return bool(np.array_equal(a.erased, b.erased) and np.array_equal(a.margin, b.margin))
 
 
 def extract_global(V, F, key, params: Params) -> Extraction:
@@ -509,7 +511,8 @@ def extract_global(V, F, key, params: Params) -> Extraction:
     plain = _unsynchronised(gp)
     if plain is not None:
         regions += [replace(r, id=len(regions) + i, kind="global", partition=1)
-                    for i, r in enumerate(extract_regions(V, F, key, plain).regions)]
+                    for i, r in enumerate(extract_regions(V, F, key, plain).regions)
+                    if not _same_reading(r, regions[0])]
     return replace(ext, regions=tuple(regions))
 
 
@@ -552,10 +555,13 @@ def read_carriers(V, F, params: Params = Params()) -> list[LocalReading]:
     gp = global_params(params)
     (reg,) = analyse(V, F, gp)
     glob = []
-    for q in (gp, _unsynchronised(gp))[:global_readings(params)]:
+    for q in (gp, _unsynchronised(gp)):
+        if q is None:
+            continue
         r, at = read_region(V, reg, q)
-        glob.append(LocalReading(CarrierSpec(at.centre, at.centre, float("inf")),
-                                 int(reg.vertices.size), r))
+        if not glob or not _same_reading(r, glob[0].reading):
+            glob.append(LocalReading(CarrierSpec(at.centre, at.centre, float("inf")),
+                                     int(reg.vertices.size), r))
     found, _ = _read_found(V, F, params, [reading_energy(g.reading.margin, g.reading.erased)
                                           for g in glob])
     return [*glob, *found]
@@ -565,7 +571,7 @@ def decide_readings(found: list[LocalReading], key: str | None, payload,
                     params: Params = Params()) -> Detection:
     """The detector's decision on readings from :func:`read_carriers` under ``key``."""
     ext = local_extraction(found, key, params)
-    n = global_readings(params)
+    n = next((i for i, f in enumerate(found) if np.isfinite(f.spec.radius)), len(found))
     regions = (*(replace(r, kind="global", partition=i) for i, r in enumerate(ext.regions[:n])),
                *ext.regions[n:])
     return detect_from(replace(ext, regions=regions), payload_bits(payload, params), params)
