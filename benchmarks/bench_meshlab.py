@@ -25,12 +25,8 @@ positive; should never be).
 
 from __future__ import annotations
 
-import argparse
-from concurrent.futures import ProcessPoolExecutor
-
+import bench_pipeline  # benchmarks/ is on the path: its runner, meshes and printed columns
 import numpy as np
-from bench_crop import mesh_path  # benchmarks/ is on the path
-from bench_pipeline import DEFAULT, run
 
 
 def _filter(name: str, **kwargs):
@@ -70,25 +66,13 @@ def operations() -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("meshes", nargs="*")
-    ap.add_argument("--methods", default="joint,global")
-    ap.add_argument("--jobs", type=int, default=2)
-    args = ap.parse_args()
     try:
         from importlib.metadata import version
 
         import pymeshlab  # noqa: F401
     except ImportError:
         raise SystemExit("bench_meshlab: needs pymeshlab (pip install -e \".[bench]\")") from None
-    paths = [mesh_path(m) for m in (args.meshes or DEFAULT)]
-    methods = args.methods.split(",")
-    print(f"payload 9f3a5c7e12b4d608, key bench-pipeline; methods {', '.join(methods)}; "
-          f"pymeshlab {version('pymeshlab')}", flush=True)
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(run, p, m, "bench_meshlab") for p in paths for m in methods]
-        for f in futures:
-            print(f.result(), end="", flush=True)
+    bench_pipeline.main("bench_meshlab", __doc__, f"; pymeshlab {version('pymeshlab')}")
 
 
 if __name__ == "__main__":

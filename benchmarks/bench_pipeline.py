@@ -141,17 +141,20 @@ def run(path: str, method: str, suite: str = "bench_pipeline") -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(suite: str = "bench_pipeline", description: str = __doc__, note: str = "") -> None:
+    """Mark every mesh with every method and run the operations of ``suite`` (a module with an
+    ``operations()``, as this one; ``note`` is added to the first printed line)."""
+    ap = argparse.ArgumentParser(description=description.splitlines()[0])
     ap.add_argument("meshes", nargs="*")
     ap.add_argument("--methods", default="joint,global")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     paths = [mesh_path(m) for m in (args.meshes or DEFAULT)]
     methods = args.methods.split(",")
-    print(f"payload 9f3a5c7e12b4d608, key bench-pipeline; methods {', '.join(methods)}", flush=True)
+    print(f"payload 9f3a5c7e12b4d608, key bench-pipeline; methods {', '.join(methods)}{note}",
+          flush=True)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(run, p, m) for p in paths for m in methods]
+        futures = [pool.submit(run, p, m, suite) for p in paths for m in methods]
         for f in futures:
             print(f.result(), end="", flush=True)
 

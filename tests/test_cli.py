@@ -144,33 +144,22 @@ def test_unwritable_output_directory(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
-def test_mesh_too_small_for_the_payload(tmp_path, capsys):
+@pytest.mark.parametrize("subdivisions, reason", [
+    (2, "too small"),                        # 162 vertices: too few for 64 bits
+    (3, "same distance from the centre"),    # 642: enough, but all at one norm — nothing to write
+])
+def test_a_sphere_is_refused_saying_why(subdivisions, reason, tmp_path, capsys):
     import trimesh
 
     from meshmark.mesh import mesh_from_arrays, save_mesh
 
-    s = trimesh.creation.icosphere(subdivisions=2)
-    src = tmp_path / "tiny.ply"
-    save_mesh(mesh_from_arrays(s.vertices, s.faces), src)
-    out = tmp_path / "o.ply"
-    assert main(["embed", str(src), str(out), "--payload", PAYLOAD, "--quiet"]) == 2
-    assert "too small" in capsys.readouterr().err
-    assert not out.exists()
-
-
-def test_a_perfect_sphere_is_refused_saying_why(tmp_path, capsys):
-    # 642 vertices all at one distance from the centre: enough vertices, nothing to write into
-    import trimesh
-
-    from meshmark.mesh import mesh_from_arrays, save_mesh
-
-    s = trimesh.creation.icosphere(subdivisions=3)
+    s = trimesh.creation.icosphere(subdivisions=subdivisions)
     src = tmp_path / "ball.ply"
     save_mesh(mesh_from_arrays(s.vertices, s.faces), src)
     out = tmp_path / "o.ply"
     assert main(["embed", str(src), str(out), "--payload", PAYLOAD, "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "same distance from the centre" in err and len(err.strip().splitlines()) == 1
+    assert reason in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
 
 

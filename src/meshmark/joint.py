@@ -299,7 +299,7 @@ def embed_carriers(V0, F, bits, bin_bits, key, params: Params, progress: Progres
     if joint and held < params.min_capacity:
         measure_global = None  # too small for the global carrier: the local ones alone, if any
         if not specs:
-            raise MeshmarkError(too_small(params, held))
+            raise MeshmarkError(too_small(params, held) + ring_note(V0, F, params))
     with_global = measure_global is not None
     if not specs and not with_global:
         raise MeshmarkError(
