@@ -49,7 +49,7 @@ from meshmark.regional import (
     ring_note,
     whole_capacity,
 )
-from meshmark.regions import Progress, global_region
+from meshmark.regions import Progress, analyse_partitions, global_region
 from meshmark.scan import scan_search, scan_starts
 from meshmark.search import choose_carriers, find_pairs, most_separated, readable_floor
 from meshmark.smoothing import Smoother, analysis_surface
@@ -506,12 +506,13 @@ def extract_global(V, F, key, params: Params) -> Extraction:
     range synchronised), then the same carrier read as measured (:func:`_unsynchronised`,
     ``partition`` 1)."""
     gp = global_params(params)
-    ext = extract_regions(V, F, key, gp)
+    parts = analyse_partitions(V, F, gp, counts=list(gp.alternative_counts))
+    ext = extract_regions(V, F, key, gp, parts=parts)
     regions = [replace(r, kind="global") for r in ext.regions]
     plain = _unsynchronised(gp)
     if plain is not None:
         regions += [replace(r, id=len(regions) + i, kind="global", partition=1)
-                    for i, r in enumerate(extract_regions(V, F, key, plain).regions)
+                    for i, r in enumerate(extract_regions(V, F, key, plain, parts=parts).regions)
                     if not _same_reading(r, regions[0])]
     return replace(ext, regions=tuple(regions))
 

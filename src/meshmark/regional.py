@@ -309,10 +309,14 @@ def _same_region(a: Region, b: Region) -> bool:
     return a.seed_vertex == b.seed_vertex and np.array_equal(a.vertices, b.vertices)
 
 
-def extract_regions(V, F, key, params: Params, progress: Progress = None) -> Extraction:
-    """The salient and global methods' extraction (:func:`extract_arrays`), on checked arrays."""
-    parts = analyse_partitions(V, F, params, counts=list(params.alternative_counts),
-                               progress=progress)
+def extract_regions(V, F, key, params: Params, progress: Progress = None,
+                    parts=None) -> Extraction:
+    """The salient and global methods' extraction (:func:`extract_arrays`), on checked arrays.
+    ``parts``: the partitions :func:`meshmark.regions.analyse_partitions` gives for ``params``,
+    when the caller has them (they do not depend on the synchronisation settings)."""
+    if parts is None:
+        parts = analyse_partitions(V, F, params, counts=list(params.alternative_counts),
+                                   progress=progress)
     if progress:
         progress("reading bins")
     schedule = key_schedule(key, params.n_bits)
