@@ -9,7 +9,7 @@ is made with trimesh, marked with the default method (payload 9f3a5c7e12b4d608, 
 bench-shapes), and — when ``embed`` marks it — detected unattacked and after 0.1 % noise, 10
 smoothing steps, 30 % simplification and a 30 % plane cut; when it refuses, its one-line reason is
 printed. The global carrier's bins are described first: how many of the 64 hold no vertex, and how
-many one or two distinct norms (:func:`meshmark.histogram.distinct_per_bin`).
+many one or two distinct norms (:func:`meshmark.regional.whole_norms_per_bin`).
 
 ``--remesh`` adds each ring shape re-meshed by MeshLab's isotropic remeshing (pymeshlab, the
 ``bench`` extra; target edge 1 % of the diagonal): the same surface, irregular vertices.
@@ -85,18 +85,15 @@ def _remeshed(V, F):
 def run(name: str, V, F) -> str:
     from meshmark import attacks
     from meshmark.errors import MeshmarkError
-    from meshmark.histogram import distinct_per_bin
     from meshmark.params import Params
     from meshmark.payload import parse_hex
-    from meshmark.regions import analyse
+    from meshmark.regional import whole_norms_per_bin
     from meshmark.watermark import detect_arrays, embed_arrays
 
     params = Params()
-    (reg,) = analyse(V, F, params.replace(method="global"))
-    rho = np.linalg.norm(V[reg.vertices] - reg.centre, axis=1)
-    lo, hi = reg.rho_range
-    per_bin = (distinct_per_bin(rho, params.n_bits, reg.rho_range) if hi - lo > 1e-6 * hi
-               else np.zeros(params.n_bits, np.int64))
+    per_bin = whole_norms_per_bin(V, F, params)
+    if per_bin is None:   # no spread at all: every bin empty
+        per_bin = np.zeros(params.n_bits, np.int64)
     head = (f"{name:40} {len(V):6d} v  bins empty {int((per_bin == 0).sum()):2d}, with 1–2 norms "
             f"{int(((per_bin > 0) & (per_bin <= 2)).sum()):2d}  ")
     bits = parse_hex(PAYLOAD)

@@ -279,18 +279,27 @@ def bound_note(params: Params, marked, V0, limit) -> str:
             "a larger --max-distortion may carry it")
 
 
-def ring_note(V, F, params: Params) -> str:
-    """Why the whole-mesh carrier may hold no mark, when the cause is the tessellation: "; …" when
-    at least half of its bins hold at most two distinct vertex norms (:func:`distinct_per_bin`),
-    else ""."""
+def whole_norms_per_bin(V, F, params: Params) -> np.ndarray | None:
+    """The distinct vertex norms in each bin of the whole-mesh carrier
+    (:func:`meshmark.histogram.distinct_per_bin`); None when its norms have no spread (every
+    vertex at one distance from the centre, as on a sphere)."""
     whole = analyse(V, F, params.replace(method="global", strength=params.strength))
     lo, hi = whole[0].rho_range if whole else (0.0, 0.0)
     if not hi - lo > 1e-6 * hi:
-        return ("; every vertex lies at the same distance from the centre (a sphere's "
-                "tessellation): the norm histogram has nothing to write into")
+        return None
     reg = whole[0]
     rho = np.linalg.norm(np.asarray(V, dtype=np.float64)[reg.vertices] - reg.centre, axis=1)
-    per_bin = distinct_per_bin(rho, params.n_bits, reg.rho_range)
+    return distinct_per_bin(rho, params.n_bits, reg.rho_range)
+
+
+def ring_note(V, F, params: Params) -> str:
+    """Why the whole-mesh carrier may hold no mark, when the cause is the tessellation: "; …" when
+    at least half of its bins hold at most two distinct vertex norms
+    (:func:`whole_norms_per_bin`), or it has no spread at all; else ""."""
+    per_bin = whole_norms_per_bin(V, F, params)
+    if per_bin is None:
+        return ("; every vertex lies at the same distance from the centre (a sphere's "
+                "tessellation): the norm histogram has nothing to write into")
     if (per_bin <= 2).sum() < params.n_bits / 2:
         return ""
     return (f"; its vertices lie on few distinct distances from the centre ({int((per_bin == 0).sum())}"
