@@ -1,12 +1,14 @@
-"""The default's distortion on every shared mesh and asset, against the bound (issue 11).
+"""The default's distortion on every shared mesh and asset, against the bound (issue 11) and the
+RMS budget (issue 12).
 
     python benchmarks/bench_distortion.py [MESH ...]
 
 Marks every mesh of ../shared/meshes and every asset of ../shared/assets that can hold the default
 64-bit payload with the default method and prints Metro's Hausdorff and RMS distance (100k samples a
-side) relative to the surface's diagonal, the largest vertex displacement and the bound
-(``Params().max_distortion``), and whether the mark is detected after 0.1 % noise. An asset too
-small for the mark is listed with embed's one-line reason.
+side) relative to the surface's diagonal, the RMS the embedder measured against its budget (first
+order, ``metrics.moved_surface_rms``; ``Params().max_rms``) and the strength it kept, the largest
+vertex displacement and the bound (``Params().max_distortion``), and whether the mark is detected
+after 0.1 % noise. An asset too small for the mark is listed with embed's one-line reason.
 """
 
 from __future__ import annotations
@@ -31,18 +33,19 @@ def main() -> None:
     paths = [Path(p) for p in sys.argv[1:]] or sorted(
         [*(SHARED / "meshes").glob("*.ply"), *(SHARED / "assets").glob("*.glb"),
          *(SHARED / "assets").glob("*.obj")])
-    bound = Params().max_distortion
-    print(f"default method, 64 bits, bound {100 * bound:g} % of the diagonal")
-    print(f"{'mesh':22} {'vertices':>8} {'HD %':>7} {'RMS %':>7} {'max move %':>10} "
-          f"{'within':>6} {'after noise':>11} {'embed s':>7}")
-    worst = 0.0
+    bound, budget = Params().max_distortion, Params().max_rms
+    print(f"default method, 64 bits, bound {100 * bound:g} %, RMS budget {100 * budget:g} % of the "
+          f"diagonal; RMS: Metro's (100k samples a side) and the embedder's first-order figure")
+    print(f"{'mesh':22} {'vertices':>8} {'HD %':>7} {'RMS %':>7} {'1st %':>7} {'α':>5} "
+          f"{'max move %':>10} {'within':>6} {'after noise':>11} {'embed s':>7}")
+    worst = worst_rms = 0.0
     for path in paths:
         mesh = load_mesh(path)
         V, F = mesh.vertices, mesh.faces
         bits = np.random.default_rng(0).integers(0, 2, 64)
         t = time.perf_counter()
         try:
-            W, _ = embed_arrays(V, F, bits, key="distortion")
+            W, report = embed_arrays(V, F, bits, key="distortion")
         except MeshmarkError as exc:
             print(f"{path.name:22} {len(V):8d}  not marked: {exc}")
             continue
@@ -51,12 +54,15 @@ def main() -> None:
         d = surface_distances(V, F, W, F, n_samples=100_000)
         move = float(np.linalg.norm(W - V, axis=1).max()) / diag
         hd, rms = d.hausdorff / diag, d.rms / diag
-        worst = max(worst, hd)
+        first = report.rms_distance / diag
+        worst, worst_rms = max(worst, hd), max(worst_rms, rms)
         found = detect_arrays(noise(W, F, 0.1, seed=1)[0], F, bits, key="distortion").detected
-        print(f"{path.name:22} {len(V):8d} {100 * hd:7.3f} {100 * rms:7.4f} {100 * move:10.3f} "
-              f"{'yes' if hd <= bound else 'NO':>6} {'detected' if found else 'NOT found':>11} "
-              f"{seconds:7.1f}", flush=True)
-    print(f"largest Hausdorff distance: {100 * worst:.3f} % of the diagonal (bound {100 * bound:g} %)")
+        within = hd <= bound and rms <= budget
+        print(f"{path.name:22} {len(V):8d} {100 * hd:7.3f} {100 * rms:7.4f} {100 * first:7.4f} "
+              f"{report.strength:5.3g} {100 * move:10.3f} {'yes' if within else 'NO':>6} "
+              f"{'detected' if found else 'NOT found':>11} {seconds:7.1f}", flush=True)
+    print(f"largest Hausdorff distance: {100 * worst:.3f} % of the diagonal (bound {100 * bound:g} %); "
+          f"largest RMS {100 * worst_rms:.4f} % (budget {100 * budget:g} %)")
 
 
 if __name__ == "__main__":

@@ -453,8 +453,8 @@ _OPTION_CASES: dict[str, Callable[[Path], list]] = {
     # a bound no mark fits in: refused after the work, nothing written
     "embed--max-distortion-too-small": _opt_case("embed", *_embed_opts(), "--max-distortion",
                                                  "0.0001"),
-    # --max-rms (a percentage)
-    "embed--max-rms-none": _opt_case("embed", *_embed_opts(), "--max-rms", "none"),
+    # --max-rms (a percentage, or none)
+    "embed--max-rms-text": _opt_case("embed", *_embed_opts(), "--max-rms", "low"),
     "embed--max-rms-nan": _opt_case("embed", *_embed_opts(), "--max-rms", "nan"),
     "embed--max-rms-negative": _opt_case("embed", *_embed_opts(), "--max-rms", "-0.01"),
     "embed--max-rms-too-small": _opt_case("embed", *_embed_opts(), "--max-rms", "0.000001"),

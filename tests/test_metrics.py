@@ -117,6 +117,62 @@ def test_distance_bad_input():
         metrics.sample_surface(np.zeros((3, 3)), np.array([[0, 1, 2]]), 10)
 
 
+def _grid(n=24):
+    """A flat unit square in z = 0, triangulated on an n × n grid; the interior vertices' mask."""
+    x, y = np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1), indexing="ij")
+    V = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    a = (i * (n + 1) + j).ravel()
+    F = np.concatenate([np.column_stack([a, a + n + 1, a + 1]),
+                        np.column_stack([a + 1, a + n + 1, a + n + 2])])
+    inner = (x.ravel() > 0) & (x.ravel() < 1) & (y.ravel() > 0) & (y.ravel() < 1)
+    return V, F, inner
+
+
+def test_moved_surface_rms_is_exact_where_the_surface_is_flat():
+    """A plane moved along its normal by t is at distance |t| both ways; vertices slid within the
+    plane leave the surface where it was (distance 0, whatever the slide)."""
+    V, F, inner = _grid()
+    W = V + [0.0, 0.0, 0.003]
+    assert metrics.moved_surface_rms(V, W, F) == pytest.approx(0.003, rel=1e-12)
+    rng = np.random.default_rng(4)
+    slid = V.copy()
+    slid[inner, :2] += rng.uniform(-0.01, 0.01, (inner.sum(), 2))
+    assert metrics.moved_surface_rms(V, slid, F) == 0.0
+    assert metrics.surface_distances(V, F, slid, F, n_samples=20_000).rms < 1e-12
+
+
+def test_moved_surface_rms_agrees_with_metro_on_moves_across_and_along_the_surface():
+    """Small moves of a plane (random heights and slides) and of a bumpy sphere (random moves in
+    every direction, as noise): within Metro's sampling error of its estimate (400k samples a
+    side). On the plane the samples of the moved surface are at exactly the first-order distance
+    from the original, so that side agrees to sampling error alone."""
+    from shapes import bumpy
+
+    rng = np.random.default_rng(5)
+    V, F, inner = _grid()
+    W = V.copy()
+    W[:, 2] += rng.normal(0.0, 1e-3, V.shape[0])
+    W[inner, :2] += rng.normal(0.0, 3e-3, (inner.sum(), 2))
+    metro = metrics.surface_distances(V, F, W, F, n_samples=400_000, seed=2)
+    assert metrics._normal_rms(W - V, F, W, V) == pytest.approx(metro.backward.rms, rel=0.01)
+    assert metrics.moved_surface_rms(V, W, F) == pytest.approx(metro.rms, rel=0.03)
+
+    V, F = bumpy(4, seed=6)
+    size = float(np.linalg.norm(V.max(0) - V.min(0)))
+    W = V + rng.normal(0.0, 2e-4 * size, V.shape)
+    metro = metrics.surface_distances(V, F, W, F, n_samples=400_000, seed=3)
+    assert metrics.moved_surface_rms(V, W, F) == pytest.approx(metro.rms, rel=0.03)
+
+
+def test_moved_surface_rms_refuses_arrays_of_another_shape():
+    V, F, _ = _grid(4)
+    with pytest.raises(MeshmarkError, match="moved vertices of shape"):
+        metrics.moved_surface_rms(V, V[:-1], F)
+    with pytest.raises(MeshmarkError, match="moved vertices"):
+        metrics.moved_surface_rms(V, np.full_like(V, np.nan), F)
+
+
 # --- correlation and BER --------------------------------------------------------------------------
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from meshmark.errors import MeshmarkError
-from meshmark.params import DEFAULT_STRENGTH, DEFAULT_TANGENT_COST, Params
+from meshmark.params import DEFAULT_MAX_RMS, DEFAULT_STRENGTH, DEFAULT_TANGENT_COST, Params
 
 
 @pytest.mark.parametrize("method", ["salient", "global", "local", "joint"])
@@ -13,8 +13,12 @@ def test_defaults_follow_the_method(method):
     p = Params(method=method)
     assert p.strength == DEFAULT_STRENGTH[method]
     assert p.tangent_cost == DEFAULT_TANGENT_COST[method]
+    assert p.max_rms == DEFAULT_MAX_RMS[method]
     if method != "joint":
         assert p.tangent_cost == 1.0    # Cho's radial move: the paper's and Cho's methods unchanged
+        assert p.max_rms is None        # and their strength as the only knob
+    else:
+        assert p.max_rms == 0.0004      # the default method's RMS budget, 0.04 % of the diagonal
 
 
 def test_replace_moves_defaults_to_the_new_method_and_keeps_what_the_user_set():
@@ -25,6 +29,12 @@ def test_replace_moves_defaults_to_the_new_method_and_keeps_what_the_user_set():
     assert Params().replace(method="global").tangent_cost == 1.0
     assert Params(method="global").replace(method="joint").tangent_cost == DEFAULT_TANGENT_COST["joint"]
     assert Params().to_dict()["tangent_cost"] == DEFAULT_TANGENT_COST["joint"]
+    # the RMS budget likewise: the default moves with the method, one the user set (or None) stays
+    assert Params().replace(method="global").max_rms is None
+    assert Params(method="global").replace(method="joint").max_rms == DEFAULT_MAX_RMS["joint"]
+    assert Params(max_rms=0.0002).replace(method="global").max_rms == 0.0002
+    assert Params(max_rms=None).replace(strength=0.1).max_rms is None
+    assert Params().to_dict()["max_rms"] == DEFAULT_MAX_RMS["joint"]
 
 
 def test_method_local_refuses_a_tangent_cost_it_would_not_use():
@@ -41,7 +51,8 @@ def test_a_tangent_cost_outside_0_1_is_refused(bad):
 
 
 @pytest.mark.parametrize("bad", [dict(strength=0.6), dict(n_bits=0), dict(method="cho"),
-                                 dict(max_rms=2.0), dict(local_band=(0.3, 0.2)),
+                                 dict(max_rms=2.0), dict(max_rms="low"),
+                                 dict(max_rms=float("nan")), dict(local_band=(0.3, 0.2)),
                                  dict(local_reach=0.5), dict(local_reach=(2.0, 2.0)),
                                  dict(local_reach=(2.0, 5.0)), dict(local_reach=()),
                                  dict(local_reach="two"), dict(bin_guard=0.25),

@@ -328,6 +328,28 @@ def test_the_rms_budget_is_never_exceeded(name):
     assert detect_from(extract_arrays(W, F, key="rms", params=params), bits, params).detected
 
 
+def test_the_default_embedding_reports_its_rms_within_the_default_budget():
+    """The default method has an RMS budget (0.04 % of the diagonal): its report gives the RMS it
+    reached (first order), which Metro's sampling confirms within its error; ``max_rms=None``
+    writes the same positions (the budget did not bind) and reports no RMS; Cho's ``global``
+    has no budget."""
+    from shapes import bumpy
+
+    from meshmark.mesh import surface_diagonal
+
+    V, F = bumpy(4, seed=21)
+    bits = np.random.default_rng(8).integers(0, 2, 64)
+    W, report = embed_arrays(V, F, bits, key="budget")
+    assert report.max_rms == Params().max_rms == 0.0004
+    assert 0 < report.rms_distance <= report.max_rms * surface_diagonal(V, F)
+    metro = surface_distances(V, F, W, F, n_samples=200_000, seed=4).rms
+    assert report.rms_distance == pytest.approx(metro, rel=0.05)
+    W2, report2 = embed_arrays(V, F, bits, key="budget", params=Params(max_rms=None))
+    np.testing.assert_array_equal(W, W2)
+    assert report2.rms_distance is None and report2.max_rms is None
+    assert Params(method="global").max_rms is None
+
+
 def test_key_free_readings_decide_as_the_detector_does():
     """read_carriers + decide_readings (one reading for any number of keys): the true key decides
     exactly as detect_arrays does; a wrong key does not detect."""

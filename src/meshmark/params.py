@@ -28,6 +28,13 @@ DEFAULT_MAX_DISTORTION = 0.002
 #: 480 crops); its global carrier slides at 0.1, which cuts the RMS surface distance by a third to a
 #: half at the same strength and crops as many (docs/crop-carriers.md "Moves along the surface").
 DEFAULT_TANGENT_COST = {"salient": 1.0, "global": 1.0, "local": 1.0, "joint": 0.1}
+#: The RMS distortion budget (``max_rms``, a fraction of the diagonal) when none is given, per
+#: method. The default method's: 0.04 %, above the RMS surface distance its default strength
+#: writes on every shared mesh and asset (0.023–0.038 %, docs/bench/distortion.txt), so that it
+#: changes none of the measured figures and keeps a mesh unlike them — where the default strength
+#: would move the surface further — within what the most distorted of them shows. The paper's and
+#: Cho's methods keep their strength as the only knob (they mean what was published).
+DEFAULT_MAX_RMS = {"salient": None, "global": None, "local": None, "joint": 0.0004}
 
 
 @dataclass(frozen=True)
@@ -130,10 +137,11 @@ class Params:
         :func:`meshmark.embedding.clip_moves`; embedding fails (nothing written) when the payload
         cannot be carried within it. None: no bound.
     max_rms : an RMS distortion budget, a fraction of the bounding-box diagonal (Metro's RMS surface
-        distance between the original and the marked surface, both ways): the embedding lowers
-        ``strength`` until the measured RMS is within it (see
-        :func:`meshmark.watermark.embed_arrays`), and fails when the mark cannot be carried within
-        it. None: no budget (``strength`` as given).
+        distance between the original and the marked surface, the larger side, to first order:
+        :func:`meshmark.metrics.moved_surface_rms`): the embedding lowers ``strength`` until the
+        RMS is within it (see :func:`meshmark.watermark.embed_arrays`), and fails when the mark
+        cannot be carried within it. None: no budget (``strength`` as given). "default": the
+        method's, :data:`DEFAULT_MAX_RMS` (0.04 % for joint, none for the others).
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.smoothing.analysis_surface`); bins are read on V.
     tangent_cost : how the embedding moves a vertex to change its norm by δ: the move x of least
@@ -191,7 +199,7 @@ class Params:
     local_order: str = "smallest"
     local_reach: float | tuple[float, ...] = 1.0
     max_distortion: float | None = DEFAULT_MAX_DISTORTION
-    max_rms: float | None = None
+    max_rms: float | str | None = "default"
     tangent_cost: float | None = None
     bin_guard: float = 0.05
     radius_scan: bool = True
@@ -207,6 +215,8 @@ class Params:
             object.__setattr__(self, "strength", DEFAULT_STRENGTH[self.method])
         if self.tangent_cost is None:
             object.__setattr__(self, "tangent_cost", DEFAULT_TANGENT_COST[self.method])
+        if isinstance(self.max_rms, str) and self.max_rms == "default":
+            object.__setattr__(self, "max_rms", DEFAULT_MAX_RMS[self.method])
         if self.method == "local" and self.tangent_cost != 1.0:
             raise MeshmarkError("tangent cost applies to the global carrier and regions; method "
                                 "local's carriers move radially")
@@ -243,7 +253,8 @@ class Params:
         if self.max_distortion is not None and not (0.0 < float(self.max_distortion) < 1.0):
             raise MeshmarkError(f"max distortion must lie in (0, 1) of the diagonal, not "
                                 f"{self.max_distortion}")
-        if self.max_rms is not None and not (0.0 < float(self.max_rms) < 1.0):
+        if self.max_rms is not None and not (
+                isinstance(self.max_rms, (int, float)) and 0.0 < float(self.max_rms) < 1.0):
             raise MeshmarkError(f"RMS budget must lie in (0, 1) of the diagonal, not {self.max_rms}")
         if not (0.0 <= float(self.bin_guard) < 0.25):
             raise MeshmarkError(f"bin guard must lie in [0, 0.25) of a bin width, not "
@@ -278,12 +289,15 @@ class Params:
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated). Changing the method without giving a
-        strength (tangent cost) keeps one set by the user and moves a default one to the new method's."""
+        strength (tangent cost, RMS budget) keeps one set by the user and moves a default one to
+        the new method's."""
         if "method" in changes:
             for name, default in (("strength", DEFAULT_STRENGTH), ("tangent_cost",
                                                                   DEFAULT_TANGENT_COST)):
                 if name not in changes and getattr(self, name) == default[self.method]:
                     changes[name] = None
+            if "max_rms" not in changes and self.max_rms == DEFAULT_MAX_RMS[self.method]:
+                changes["max_rms"] = "default"
         return replace(self, **changes)
 
     def to_dict(self) -> dict:

@@ -143,26 +143,31 @@ MIN_STRENGTH = 0.01
 def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress, store=None):
     """Embed within the RMS budget ``params.max_rms``: the RMS surface distance grows about in
     proportion to the strength α (the power map's moves are), so each attempt that measures over
-    the budget is repeated at ``α × 0.97 × budget / RMS``; the first within it is kept. The budget
-    can only lower α (the default is already the largest the boosts allow). Fails, nothing
-    written, when the mark at the strength the budget allows is not found by blind detection."""
-    from meshmark.metrics import surface_distances
+    the budget is repeated at ``α × 0.97 × budget / RMS``; the first within it is kept, its RMS in
+    the report. The RMS is Metro's to first order (:func:`meshmark.metrics.moved_surface_rms`,
+    a few milliseconds), of the positions as stored. The budget can only lower α (the default is
+    already the largest the boosts allow). Fails, nothing written, when the mark at the strength
+    the budget allows is not found by blind detection; a failure at the strength asked for is
+    reported as it is (the budget had no part in it)."""
+    from meshmark.metrics import moved_surface_rms
 
     diag = surface_diagonal(V0, F)
     budget = params.max_rms * diag
     strength = float(params.strength)
     for attempt in range(1, RMS_ATTEMPTS + 1):
-        if progress:
+        if progress and attempt > 1:
             progress(f"embedding within the RMS budget (attempt {attempt}, strength {strength:.3g})")
         p = params.replace(strength=strength, max_rms=None)
         try:
             W, report = embed_arrays(V0, F, payload, key=key, params=p, progress=progress,
                                      store=store)
         except MeshmarkError as exc:
+            if attempt == 1:
+                raise
             raise MeshmarkError(
                 f"the mark does not fit the RMS budget of {100 * params.max_rms:g} % of the "
                 f"diagonal: at strength {strength:.3g} {exc}") from None
-        rms = surface_distances(V0, F, W, F, n_samples=100_000).rms
+        rms = moved_surface_rms(V0, W, F)
         if rms <= budget:
             return W, replace(report, max_rms=params.max_rms, rms_distance=rms)
         reached = (f"at strength {strength:.3g} the RMS is "

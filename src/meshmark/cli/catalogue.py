@@ -85,7 +85,7 @@ def _cmd_batch(args) -> int:
                                 ("n_bits", args.bits)) if v is not None}
     if hasattr(args, "max_distortion"):
         params["max_distortion"] = args.max_distortion
-    if args.max_rms is not None:
+    if hasattr(args, "max_rms"):
         params["max_rms"] = args.max_rms
     if args.tangent_cost is not None:
         params["tangent_cost"] = args.tangent_cost

@@ -45,7 +45,7 @@ def _params(args, **extra):
         changes["n_regions"] = args.regions
     if hasattr(args, "max_distortion"):
         changes["max_distortion"] = args.max_distortion
-    if getattr(args, "max_rms", None) is not None:
+    if hasattr(args, "max_rms"):
         changes["max_rms"] = args.max_rms
     if getattr(args, "tangent_cost", None) is not None:
         changes["tangent_cost"] = args.tangent_cost
@@ -56,8 +56,8 @@ def _params(args, **extra):
 
 
 def _percent_or_none(text: str):
-    """``--max-distortion``: a percentage of the diagonal ("0.3" or "0.3%") as a fraction, or
-    "none" for no bound."""
+    """``--max-distortion``, ``--max-rms``: a percentage of the diagonal ("0.3" or "0.3%") as a
+    fraction, or "none" for no bound."""
     import math
 
     if text.strip().lower() == "none":
@@ -69,15 +69,6 @@ def _percent_or_none(text: str):
     if not (math.isfinite(value) and 0 < value < 100):
         raise argparse.ArgumentTypeError(f"must be a percentage in (0, 100) or none, not {text!r}")
     return value / 100
-
-
-def _percent(text: str) -> float:
-    """A percentage (``--max-rms``), "none" not allowed."""
-
-    value = _percent_or_none(text)
-    if value is None:
-        raise argparse.ArgumentTypeError("must be a percentage in (0, 100)")
-    return value
 
 
 def _tangent_cost(text: str) -> float:
@@ -145,7 +136,7 @@ def _write_report(path, mesh, ext, bits, args, params, traced=None) -> None:
 
 def _add_distortion_option(p) -> None:
 
-    from meshmark.params import DEFAULT_MAX_DISTORTION
+    from meshmark.params import DEFAULT_MAX_DISTORTION, DEFAULT_MAX_RMS
 
     # SUPPRESS: the attribute exists only when given ("none" parses to None, no bound)
     p.add_argument("--max-distortion", type=_percent_or_none, default=argparse.SUPPRESS,
@@ -154,10 +145,13 @@ def _add_distortion_option(p) -> None:
                         "so neither does the Hausdorff distance (default "
                         f"{100 * DEFAULT_MAX_DISTORTION:g}; none: no bound); exit 2 if the payload "
                         "cannot be carried within it")
-    p.add_argument("--max-rms", type=_percent, default=None, metavar="PERCENT",
+    p.add_argument("--max-rms", type=_percent_or_none, default=argparse.SUPPRESS,
+                   metavar="PERCENT",
                    help="RMS distortion budget, percent of the diagonal (Metro's RMS surface "
                         "distance): the strength is lowered until the mark fits it; exit 2 if "
-                        "it cannot (default: no budget)")
+                        "it cannot (default: "
+                        f"{100 * DEFAULT_MAX_RMS['joint']:g} for the default method, none for "
+                        "the others; none: no budget)")
     p.add_argument("--tangent-cost", type=_tangent_cost, default=None, metavar="T",
                    help="cost of moving a vertex along the surface relative to across it, in "
                         "(0, 1], for Cho's global carrier and the salient method's regions: 1 is "
