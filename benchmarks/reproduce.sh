@@ -25,9 +25,10 @@ run() {
 }
 
 SELECTED=("$@")
+# the rate–distortion report first: RESULTS.md takes its equal-distortion tables
+run rd python benchmarks/bench_rd.py --strengths 0.03,0.06,0.1,0.15,0.2 --methods joint,salient,global
 run bench meshmark bench --quick --out docs
 run strength-0.1 meshmark bench --quick --strength 0.1 --out docs/strength-0.1
-run rd python benchmarks/bench_rd.py --strengths 0.03,0.06,0.1,0.15,0.2 --methods joint,salient,global
 run guard python benchmarks/bench_guard.py
 run shaping python benchmarks/bench_shaping.py --variants cho,mask:1,mask:2,aware:0.05:20,aware:0.1:20,aware:0.3:10
 run watermark python benchmarks/bench_watermark.py --no-igea
