@@ -33,7 +33,7 @@ def main() -> None:
     paths = [Path(p) for p in sys.argv[1:]] or sorted(
         [*(SHARED / "meshes").glob("*.ply"), *(SHARED / "assets").glob("*.glb"),
          *(SHARED / "assets").glob("*.obj")])
-    bound, budget = Params().max_distortion, Params().max_rms
+    bound, budget = Params().max_distortion, Params().rms_budget[0]
     print(f"default method, 64 bits, bound {100 * bound:g} %, RMS budget {100 * budget:g} % of the "
           f"diagonal; RMS: Metro's (100k samples a side) and the embedder's first-order figure")
     print(f"{'mesh':22} {'vertices':>8} {'HD %':>7} {'RMS %':>7} {'1st %':>7} {'α':>5} "

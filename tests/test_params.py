@@ -13,12 +13,12 @@ def test_defaults_follow_the_method(method):
     p = Params(method=method)
     assert p.strength == DEFAULT_STRENGTH[method]
     assert p.tangent_cost == DEFAULT_TANGENT_COST[method]
-    assert p.max_rms == DEFAULT_MAX_RMS[method]
+    assert p.rms_budget == (DEFAULT_MAX_RMS[method], False)   # the method's, as a target
     if method != "joint":
         assert p.tangent_cost == 1.0    # Cho's radial move: the paper's and Cho's methods unchanged
-        assert p.max_rms is None        # and their strength as the only knob
+        assert p.rms_budget[0] is None  # and their strength as the only knob
     else:
-        assert p.max_rms == 0.0004      # the default method's RMS budget, 0.04 % of the diagonal
+        assert p.rms_budget[0] == 0.0006   # the default method's RMS budget, 0.06 % of the diagonal
 
 
 def test_replace_moves_defaults_to_the_new_method_and_keeps_what_the_user_set():
@@ -29,12 +29,12 @@ def test_replace_moves_defaults_to_the_new_method_and_keeps_what_the_user_set():
     assert Params().replace(method="global").tangent_cost == 1.0
     assert Params(method="global").replace(method="joint").tangent_cost == DEFAULT_TANGENT_COST["joint"]
     assert Params().to_dict()["tangent_cost"] == DEFAULT_TANGENT_COST["joint"]
-    # the RMS budget likewise: the default moves with the method, one the user set (or None) stays
-    assert Params().replace(method="global").max_rms is None
-    assert Params(method="global").replace(method="joint").max_rms == DEFAULT_MAX_RMS["joint"]
-    assert Params(max_rms=0.0002).replace(method="global").max_rms == 0.0002
-    assert Params(max_rms=None).replace(strength=0.1).max_rms is None
-    assert Params().to_dict()["max_rms"] == DEFAULT_MAX_RMS["joint"]
+    # the RMS budget: the default follows the method; one the user set (or None) stays, a condition
+    assert Params().replace(method="global").rms_budget == (None, False)
+    assert Params(method="global").replace(method="joint").rms_budget == (0.0006, False)
+    assert Params(max_rms=0.0002).replace(method="global").rms_budget == (0.0002, True)
+    assert Params(max_rms=None).replace(strength=0.1).rms_budget == (None, True)
+    assert Params().to_dict()["max_rms"] == "default"
 
 
 def test_method_local_refuses_a_tangent_cost_it_would_not_use():

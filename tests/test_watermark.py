@@ -329,25 +329,42 @@ def test_the_rms_budget_is_never_exceeded(name):
 
 
 def test_the_default_embedding_reports_its_rms_within_the_default_budget():
-    """The default method has an RMS budget (0.04 % of the diagonal): its report gives the RMS it
+    """The default method has an RMS budget (0.06 % of the diagonal): its report gives the RMS it
     reached (first order), which Metro's sampling confirms within its error; ``max_rms=None``
     writes the same positions (the budget did not bind) and reports no RMS; Cho's ``global``
     has no budget."""
-    from shapes import bumpy
-
     from meshmark.mesh import surface_diagonal
 
     V, F = bumpy(4, seed=21)
     bits = np.random.default_rng(8).integers(0, 2, 64)
     W, report = embed_arrays(V, F, bits, key="budget")
-    assert report.max_rms == Params().max_rms == 0.0004
+    assert report.max_rms == Params().rms_budget[0] == 0.0006
     assert 0 < report.rms_distance <= report.max_rms * surface_diagonal(V, F)
     metro = surface_distances(V, F, W, F, n_samples=200_000, seed=4).rms
     assert report.rms_distance == pytest.approx(metro, rel=0.05)
     W2, report2 = embed_arrays(V, F, bits, key="budget", params=Params(max_rms=None))
     np.testing.assert_array_equal(W, W2)
     assert report2.rms_distance is None and report2.max_rms is None
-    assert Params(method="global").max_rms is None
+    assert Params(method="global").rms_budget[0] is None
+
+
+def test_the_default_budget_is_a_target_and_a_given_one_a_condition(monkeypatch):
+    """Where lowering the strength cannot bring the RMS within the budget (forced here: every
+    attempt measures over it), the default budget keeps the mark at the strength asked for and
+    the report gives its RMS over the budget; the same budget given by the user refuses, one
+    line, after trying lower strengths."""
+    import meshmark.metrics as metrics
+
+    V, F = bumpy(4, seed=2)
+    bits = np.random.default_rng(9).integers(0, 2, 64)
+    plain, _ = embed_arrays(V, F, bits, key="t", params=Params(max_rms=None))
+    monkeypatch.setattr(metrics, "moved_surface_rms", lambda V0, W, F: 1.0)   # over any budget
+    W, report = embed_arrays(V, F, bits, key="t")
+    np.testing.assert_array_equal(W, plain)                 # the first attempt's, full strength
+    assert report.strength == Params().strength and report.rms_distance == 1.0
+    with pytest.raises(MeshmarkError, match=r"does not fit the RMS budget of 0\.06 %") as info:
+        embed_arrays(V, F, bits, key="t", params=Params(max_rms=0.0006))
+    assert "\n" not in str(info.value) and "strength" in str(info.value)
 
 
 def test_key_free_readings_decide_as_the_detector_does():

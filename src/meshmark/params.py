@@ -28,13 +28,16 @@ DEFAULT_MAX_DISTORTION = 0.002
 #: 480 crops); its global carrier slides at 0.1, which cuts the RMS surface distance by a third to a
 #: half at the same strength and crops as many (docs/crop-carriers.md "Moves along the surface").
 DEFAULT_TANGENT_COST = {"salient": 1.0, "global": 1.0, "local": 1.0, "joint": 0.1}
-#: The RMS distortion budget (``max_rms``, a fraction of the diagonal) when none is given, per
-#: method. The default method's: 0.04 %, above the RMS surface distance its default strength
-#: writes on every shared mesh and asset (0.023–0.038 %, docs/bench/distortion.txt), so that it
-#: changes none of the measured figures and keeps a mesh unlike them — where the default strength
-#: would move the surface further — within what the most distorted of them shows. The paper's and
-#: Cho's methods keep their strength as the only knob (they mean what was published).
-DEFAULT_MAX_RMS = {"salient": None, "global": None, "local": None, "joint": 0.0004}
+#: The RMS distortion budget when none is given (``max_rms`` "default"), per method, a fraction of
+#: the diagonal. The default method's: 0.06 %, what Cho's global method writes at its default
+#: strength on the shared meshes (0.049–0.057 %, docs/RD.md), well above what the default writes on
+#: every shared mesh and asset (0.023–0.038 %, docs/bench/distortion.txt), so that it changes none
+#: of the measured figures and holds a mesh unlike them — where the default strength would move
+#: the surface further — to no more than Cho's method would. A default budget is a target, not a
+#: condition: where lowering the strength cannot meet it, the mark is written at the strength asked
+#: for and the report says so (a budget the user gives is a condition). The paper's and Cho's
+#: methods keep their strength as the only knob (they mean what was published).
+DEFAULT_MAX_RMS = {"salient": None, "global": None, "local": None, "joint": 0.0006}
 
 
 @dataclass(frozen=True)
@@ -141,7 +144,8 @@ class Params:
         :func:`meshmark.metrics.moved_surface_rms`): the embedding lowers ``strength`` until the
         RMS is within it (see :func:`meshmark.watermark.embed_arrays`), and fails when the mark
         cannot be carried within it. None: no budget (``strength`` as given). "default": the
-        method's, :data:`DEFAULT_MAX_RMS` (0.04 % for joint, none for the others).
+        method's, :data:`DEFAULT_MAX_RMS` (0.06 % for joint, none for the others), as a target
+        (see :attr:`rms_budget`).
     local_smoothing : λ of the analysis surface ``(I − λQ) S = V`` on which local carriers are
         found and measured (:func:`meshmark.smoothing.analysis_surface`); bins are read on V.
     tangent_cost : how the embedding moves a vertex to change its norm by δ: the move x of least
@@ -215,8 +219,6 @@ class Params:
             object.__setattr__(self, "strength", DEFAULT_STRENGTH[self.method])
         if self.tangent_cost is None:
             object.__setattr__(self, "tangent_cost", DEFAULT_TANGENT_COST[self.method])
-        if isinstance(self.max_rms, str) and self.max_rms == "default":
-            object.__setattr__(self, "max_rms", DEFAULT_MAX_RMS[self.method])
         if self.method == "local" and self.tangent_cost != 1.0:
             raise MeshmarkError("tangent cost applies to the global carrier and regions; method "
                                 "local's carriers move radially")
@@ -253,7 +255,7 @@ class Params:
         if self.max_distortion is not None and not (0.0 < float(self.max_distortion) < 1.0):
             raise MeshmarkError(f"max distortion must lie in (0, 1) of the diagonal, not "
                                 f"{self.max_distortion}")
-        if self.max_rms is not None and not (
+        if self.max_rms is not None and self.max_rms != "default" and not (
                 isinstance(self.max_rms, (int, float)) and 0.0 < float(self.max_rms) < 1.0):
             raise MeshmarkError(f"RMS budget must lie in (0, 1) of the diagonal, not {self.max_rms}")
         if not (0.0 <= float(self.bin_guard) < 0.25):
@@ -267,6 +269,15 @@ class Params:
         """``local_reach`` as a tuple, in the embedder's order of preference."""
         r = self.local_reach
         return tuple(float(x) for x in r) if isinstance(r, (tuple, list)) else (float(r),)
+
+    @property
+    def rms_budget(self) -> tuple[float | None, bool]:
+        """The RMS budget (a fraction of the diagonal, or None) and whether it is a condition:
+        one the user set is (the embedding fails when it cannot be met); the method's default
+        (``max_rms`` "default", :data:`DEFAULT_MAX_RMS`) is a target."""
+        if isinstance(self.max_rms, str):
+            return DEFAULT_MAX_RMS[self.method], False
+        return (None if self.max_rms is None else float(self.max_rms)), True
 
     @property
     def carrier_strength(self) -> float:
@@ -289,15 +300,13 @@ class Params:
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated). Changing the method without giving a
-        strength (tangent cost, RMS budget) keeps one set by the user and moves a default one to
-        the new method's."""
+        strength (tangent cost) keeps one set by the user and moves a default one to the new
+        method's."""
         if "method" in changes:
             for name, default in (("strength", DEFAULT_STRENGTH), ("tangent_cost",
                                                                   DEFAULT_TANGENT_COST)):
                 if name not in changes and getattr(self, name) == default[self.method]:
                     changes[name] = None
-            if "max_rms" not in changes and self.max_rms == DEFAULT_MAX_RMS[self.method]:
-                changes["max_rms"] = "default"
         return replace(self, **changes)
 
     def to_dict(self) -> dict:

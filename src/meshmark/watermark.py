@@ -109,7 +109,7 @@ def embed_arrays(V, F, payload, *, key: str | None = None, params: Params = Para
             f"a {params.n_bits}-bit payload cannot be detected at the false-positive rate "
             f"{params.false_positive_rate:g} even when every bit reads right: use at least "
             f"{MIN_DETECTABLE_BITS} bits")
-    if params.max_rms is not None:
+    if params.rms_budget[0] is not None:
         return _embed_within_rms(V0, F, payload, key, params, progress, store)
     welded = weld(V0, F)
     if welded.faces.size == 0:
@@ -141,19 +141,25 @@ MIN_STRENGTH = 0.01
 
 
 def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress, store=None):
-    """Embed within the RMS budget ``params.max_rms``: the RMS surface distance grows about in
-    proportion to the strength α (the power map's moves are), so each attempt that measures over
-    the budget is repeated at ``α × 0.97 × budget / RMS``; the first within it is kept, its RMS in
-    the report. The RMS is Metro's to first order (:func:`meshmark.metrics.moved_surface_rms`,
+    """Embed within the RMS budget (``params.rms_budget``): the RMS surface distance grows about in
+    proportion to the strength α (the power map's moves are) over a floor (the guard band's moves
+    are not), so an attempt that measures over the budget is repeated at ``α × 0.97 × budget /
+    RMS``, later ones where the line through the last two attempts meets 0.97 × budget; the first
+    within it is kept, its RMS in the report. The RMS is Metro's to first order (:func:`meshmark.metrics.moved_surface_rms`,
     a few milliseconds), of the positions as stored. The budget can only lower α (the default is
-    already the largest the boosts allow). Fails, nothing written, when the mark at the strength
-    the budget allows is not found by blind detection; a failure at the strength asked for is
-    reported as it is (the budget had no part in it)."""
+    already the largest the boosts allow). A budget the user set is a condition: fails, nothing
+    written, when the mark at the strength the budget allows is not found by blind detection or
+    does not fit. The method's default budget is a target: where it cannot be met (the joint
+    embedding's guard band moves vertices whatever α is, so its RMS has a floor), the mark is
+    written at the strength asked for, the report giving its RMS over the budget. A failure at the
+    strength asked for is reported as it is (the budget had no part in it)."""
     from meshmark.metrics import moved_surface_rms
 
+    limit, strict = params.rms_budget
     diag = surface_diagonal(V0, F)
-    budget = params.max_rms * diag
+    budget = limit * diag
     strength = float(params.strength)
+    first = last = None
     for attempt in range(1, RMS_ATTEMPTS + 1):
         if progress and attempt > 1:
             progress(f"embedding within the RMS budget (attempt {attempt}, strength {strength:.3g})")
@@ -164,20 +170,34 @@ def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress, s
         except MeshmarkError as exc:
             if attempt == 1:
                 raise
+            if not strict:
+                break
             raise MeshmarkError(
-                f"the mark does not fit the RMS budget of {100 * params.max_rms:g} % of the "
+                f"the mark does not fit the RMS budget of {100 * limit:g} % of the "
                 f"diagonal: at strength {strength:.3g} {exc}") from None
         rms = moved_surface_rms(V0, W, F)
+        report = replace(report, max_rms=limit, rms_distance=rms)
         if rms <= budget:
-            return W, replace(report, max_rms=params.max_rms, rms_distance=rms)
+            return W, report
+        first = first or (W, report)
         reached = (f"at strength {strength:.3g} the RMS is "
                    f"{100 * rms / diag:.3g} %")
-        strength *= 0.97 * budget / rms
+        # the RMS is about affine in α (the guard band's moves do not scale with it): a secant
+        # through the last two attempts, proportional from the first
+        if last is None or not rms < last[1]:
+            step = strength * 0.97 * budget / rms
+        else:
+            slope = (last[1] - rms) / (last[0] - strength)
+            step = strength - (rms - 0.97 * budget) / slope
+        last = (strength, rms)
+        strength = min(step, 0.97 * strength)
         if strength < MIN_STRENGTH:
             reached += f"; the budget would need strength {strength:.2g}, below {MIN_STRENGTH:g}"
             break
+    if not strict:
+        return first
     raise MeshmarkError(
-        f"the mark does not fit the RMS budget of {100 * params.max_rms:g} % of the diagonal "
+        f"the mark does not fit the RMS budget of {100 * limit:g} % of the diagonal "
         f"({reached}); nothing written")
 
 

@@ -149,9 +149,9 @@ def _add_distortion_option(p) -> None:
                    metavar="PERCENT",
                    help="RMS distortion budget, percent of the diagonal (Metro's RMS surface "
                         "distance): the strength is lowered until the mark fits it; exit 2 if "
-                        "it cannot (default: "
-                        f"{100 * DEFAULT_MAX_RMS['joint']:g} for the default method, none for "
-                        "the others; none: no budget)")
+                        "it cannot (default: a target of "
+                        f"{100 * DEFAULT_MAX_RMS['joint']:g} for the default method, kept where "
+                        "a lower strength can meet it; none for the others; none: no budget)")
     p.add_argument("--tangent-cost", type=_tangent_cost, default=None, metavar="T",
                    help="cost of moving a vertex along the surface relative to across it, in "
                         "(0, 1], for Cho's global carrier and the salient method's regions: 1 is "

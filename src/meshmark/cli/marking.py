@@ -92,8 +92,10 @@ def _cmd_embed(args) -> int:
               + ("" if report.max_distortion is None else
                  f", bound {100 * report.max_distortion:g} %")
               + ("" if report.rms_distance is None else
-                 f"; RMS {100 * report.rms_distance / report.bbox_diagonal:.4f} %, budget "
-                 f"{100 * report.max_rms:g} %, strength {report.strength:.3g}")
+                 f"; RMS {100 * report.rms_distance / report.bbox_diagonal:.4f} %, "
+                 + ("over the default " if report.rms_distance > report.max_rms
+                    * report.bbox_diagonal else "")
+                 + f"budget {100 * report.max_rms:g} %, strength {report.strength:.3g}")
               + f") -> {dst}", file=sys.stderr)
         if issued is not None:
             print(f"issued payload {issued.payload} to {issued.recipient!r} for asset "
