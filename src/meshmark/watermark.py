@@ -145,14 +145,14 @@ def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress, s
     proportion to the strength α (the power map's moves are) over a floor (the guard band's moves
     are not), so an attempt that measures over the budget is repeated at ``α × 0.97 × budget /
     RMS``, later ones where the line through the last two attempts meets 0.97 × budget; the first
-    within it is kept, its RMS in the report. The RMS is Metro's to first order (:func:`meshmark.metrics.moved_surface_rms`,
-    a few milliseconds), of the positions as stored. The budget can only lower α (the default is
-    already the largest the boosts allow). A budget the user set is a condition: fails, nothing
-    written, when the mark at the strength the budget allows is not found by blind detection or
-    does not fit. The method's default budget is a target: where it cannot be met (the joint
-    embedding's guard band moves vertices whatever α is, so its RMS has a floor), the mark is
-    written at the strength asked for, the report giving its RMS over the budget. A failure at the
-    strength asked for is reported as it is (the budget had no part in it)."""
+    within it is kept, its RMS in the report. The RMS is Metro's to first order
+    (:func:`meshmark.metrics.moved_surface_rms`, a few milliseconds), of the positions as stored.
+    The budget can only lower α (the default is already the largest the boosts allow). A budget the
+    user set is a condition: fails, nothing written, when the mark at the strength the budget allows
+    is not found by blind detection or does not fit. The method's default budget is a target: where
+    it cannot be met, the mark is written at the strength asked for, the report giving its RMS over
+    the budget. A failure at the strength asked for is reported as it is (the budget had no part in
+    it)."""
     from meshmark.metrics import moved_surface_rms
 
     limit, strict = params.rms_budget
