@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from meshmark import attacks
-from meshmark.carriers import ball
+from meshmark.balls import ball
 from meshmark.mesh import load_mesh
 from meshmark.search import LocalSearch, choose_carriers, find_pairs
 from meshmark.smoothing import analysis_surface

@@ -12,7 +12,8 @@ from scipy.spatial.transform import Rotation
 from shapes import bumpy
 
 from meshmark import attacks
-from meshmark.carriers import ball, local_carrier, local_carrier_signs
+from meshmark.balls import ball
+from meshmark.carriers import local_carrier, local_carrier_signs
 from meshmark.detection import Extraction, RegionBits, read_local, read_scanned, search_for
 from meshmark.errors import MeshmarkError
 from meshmark.params import Params

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from shapes import bumpy
 
-from meshmark.carriers import mean_shift
+from meshmark.balls import mean_shift
 from meshmark.embedding import (
     CarrierSpec,
     _sorted_union,

@@ -11,13 +11,8 @@ from shapes import bumpy
 
 from meshmark import scan
 from meshmark.attacks import noise
-from meshmark.carriers import (
-    ball_capacities,
-    local_carrier,
-    local_carrier_signs,
-    mean_shift,
-    tail_mean,
-)
+from meshmark.balls import ball_capacities, mean_shift
+from meshmark.carriers import local_carrier, local_carrier_signs, tail_mean
 from meshmark.detection import (
     budget_groups,
     detect_from,

@@ -11,7 +11,8 @@ import pytest
 from shapes import bumpy
 
 from meshmark import attacks
-from meshmark.carriers import ball, local_carrier, mean_shift, pair_fixed_point
+from meshmark.balls import ball, mean_shift, pair_fixed_point
+from meshmark.carriers import local_carrier
 from meshmark.detection import search_for
 from meshmark.search import (
     LocalSearch,

@@ -30,7 +30,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, ball_capacities, local_carrier, local_carrier_signs
+from meshmark.balls import ball_capacities
+from meshmark.carriers import Carrier, local_carrier, local_carrier_signs
 from meshmark.embedding import CarrierSpec, read_carrier
 from meshmark.errors import MeshmarkError
 from meshmark.histogram import BinReading

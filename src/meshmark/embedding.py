@@ -93,7 +93,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from meshmark.carriers import Carrier, ball, local_carrier, mode_fixed_point, pair_fixed_point
+from meshmark.balls import ball, mode_fixed_point, pair_fixed_point
+from meshmark.carriers import Carrier, local_carrier
 from meshmark.histogram import BinReading, embed_bits, read_bits
 from meshmark.mesh import component_labels
 from meshmark.smoothing import Smoother, analysis_surface

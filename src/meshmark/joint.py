@@ -17,7 +17,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from meshmark.carriers import Carrier, ball_capacities, local_carrier, mean_shift
+from meshmark.balls import ball_capacities, mean_shift
+from meshmark.carriers import Carrier, local_carrier
 from meshmark.detection import (
     MIN_DETECTABLE_BITS,
     SCAN_WHEN_BELOW,

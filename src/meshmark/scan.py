@@ -39,7 +39,7 @@ from dataclasses import replace
 import numpy as np
 from numba import get_num_threads, njit, prange
 
-from meshmark.carriers import (
+from meshmark.balls import (
     _mode_newton,
     _shift,
     _tapered_members,

@@ -15,7 +15,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from meshmark.carriers import ball_capacities, local_carrier, mean_shift, pair_fixed_point
+from meshmark.balls import ball_capacities, mean_shift, pair_fixed_point
+from meshmark.carriers import local_carrier
 from meshmark.histogram import bin_of, effective_counts
 from meshmark.surface import Geometry, build_grid
 
