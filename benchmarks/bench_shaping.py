@@ -16,6 +16,12 @@ margin 0.95 — and differs only in where the push goes:
     direction): more where the surface faces the centroid, where a bin is a wide band on the surface
     (a low-frequency pattern that smoothing keeps), less where the surface runs radially and the
     bins are thin stripes. Masking by local structure, as Rolland-Nevière et al. (ICIP 2014) do.
+``laplace:K``
+    Least roughness: each step is the field ``x`` closest to Cho's push ``x̂`` (area-weighted) with
+    the least cotan-Laplacian energy, ``min Σ m_v |x_v − x̂_v|² + K·h² xᵀ(−Q)x`` (Q the cotan
+    stiffness of eq. 3, m the lumped mass, h the mean edge length): ``(M − K h² Q) x = M x̂``, one
+    sparse factor per mesh. Issue 12's "weights that penalise the roughness of the displacement
+    field"; the fixed point pushes what the smoothed steps leave short.
 ``aware:K:T``
     Smoothing-aware: each step also pushes the bins of the marked mesh smoothed by T steps of the
     attack's own umbrella operator S (λ 0.03), carried back to the vertices by the adjoint of S^T,
@@ -44,6 +50,7 @@ from meshmark.carriers import global_carrier
 from meshmark.histogram import embed_bits, read_bits
 from meshmark.mesh import load_mesh
 from meshmark.metrics import surface_distances
+from meshmark.spectral import cotan_stiffness, lumped_mass
 from meshmark.statistics import correlation
 from meshmark.surface import geometry, vertex_areas_normals
 
@@ -65,6 +72,22 @@ class Shaper:
         W, has = attacks.umbrella_operator(len(V0), F)
         self.W, self.WT = W, W.T.tocsr()
         self.keep = np.where(has, 1.0 - STEP, 1.0)[:, None]
+        self._rough: dict = {}
+
+    def least_rough(self, X, k: float):
+        """``(M − k h² Q)⁻¹ M X``: the field closest to X (area-weighted) with the least cotan
+        energy at weight k (h the mean edge length), its factor computed once per k."""
+        if k not in self._rough:
+            from scipy.sparse.linalg import factorized
+
+            V0, F = self.V0, self.F
+            E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+            h = float(np.linalg.norm(V0[E[:, 0]] - V0[E[:, 1]], axis=1).mean())
+            M = lumped_mass(V0, F)
+            self._rough[k] = (M, factorized((M - k * h * h * cotan_stiffness(V0, F)).tocsc()))
+        M, solve = self._rough[k]
+        B = M @ X
+        return np.column_stack([solve(np.ascontiguousarray(B[:, j])) for j in range(3)])
 
     def smooth(self, X, steps, adjoint=False):
         W = self.WT if adjoint else self.W
@@ -98,6 +121,8 @@ class Shaper:
                 step, worst = self.push(V, bits, alpha, float(args[0]))
             else:
                 step, worst = self.push(V, bits, alpha)
+            if kind == "laplace":
+                step = self.least_rough(step, float(args[0]))
             if kind == "aware":
                 k, t = float(args[0]), int(args[1])
                 extra, worst_s = self.push(self.smooth(V, t), bits, alpha)

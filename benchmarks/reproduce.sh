@@ -31,6 +31,7 @@ run bench meshmark bench --quick --out docs
 run strength-0.1 meshmark bench --quick --strength 0.1 --out docs/strength-0.1
 run guard python benchmarks/bench_guard.py
 run shaping python benchmarks/bench_shaping.py --variants cho,mask:1,mask:2,aware:0.05:20,aware:0.1:20,aware:0.3:10
+run shaping-laplace python benchmarks/bench_shaping.py --variants cho,laplace:0.05,laplace:0.2
 run watermark python benchmarks/bench_watermark.py --no-igea
 run roundtrip python benchmarks/bench_roundtrip.py --payloads 10
 run false-positives python benchmarks/bench_false_positives.py --keys 1000
