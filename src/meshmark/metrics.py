@@ -215,9 +215,10 @@ def moved_surface_rms(V, W, F) -> float:
     against the face and its curvature: only a move's component across the surface changes the
     surface, one along it slides the vertex within it. Each side integrates that square exactly
     over its own faces' areas. Used for the RMS budget (``Params.max_rms``): deterministic, a few
-    milliseconds on 100k faces where Metro's sampling takes a second, and on the default's
-    embeddings of bunny_12942v, spot_9511v, casting and fandisk 0.1–1.7 % above Metro's 100k-sample
-    estimate. Returns absolute units (divide by the diagonal for Metro's relative figure).
+    milliseconds on 100k faces where Metro's sampling takes a second, and 0–3 % above Metro's
+    100k-sample estimate on the default's embedding of every shared mesh and asset
+    (``python benchmarks/bench_distortion.py``). Returns absolute units (divide by the diagonal
+    for Metro's relative figure).
     """
     V, F = check_arrays(V, F, name="moved_surface_rms")
     W = np.asarray(W, dtype=np.float64)

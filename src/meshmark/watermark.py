@@ -192,7 +192,7 @@ def _embed_within_rms(V0, F, payload, key, params: Params, progress: Progress, s
         last = (strength, rms)
         strength = min(step, 0.97 * strength)
         if strength < MIN_STRENGTH:
-            reached += f"; the budget would need strength {strength:.2g}, below {MIN_STRENGTH:g}"
+            reached += f"; meeting the budget would need a strength below {MIN_STRENGTH:g}"
             break
     if not strict:
         return first
