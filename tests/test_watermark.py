@@ -309,16 +309,24 @@ def test_a_bound_no_mark_fits_in_is_refused_saying_so():
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
 
-@pytest.mark.parametrize("name", ["fandisk"])
-def test_the_rms_budget_is_never_exceeded(name):
+# a CAD model, a genus-9 casting, and a 1.8k-vertex scan whose guard-band moves alone exceed the
+# budget (0.0165 % at α 0.016, measured): every shared mesh is in bench_distortion.py and RD.md
+@pytest.mark.parametrize("name, fits", [("fandisk", True), ("casting", True), ("bunny_npm", False)])
+def test_the_rms_budget_is_never_exceeded(name, fits):
     """``max_rms`` (``embed --max-rms``) on real meshes: the reached RMS surface distance is within
     the budget as the embedder measures it, within sampling error (2 %) measured independently
-    with other samples, and the mark is found; the strength went down to get there."""
+    with other samples, and the mark is found; the strength went down to get there. Where no
+    strength fits, one line says so and nothing is returned."""
     mesh = load_mesh(SHARED / f"{name}.ply")
     V, F = mesh.vertices, mesh.faces
     bits = np.random.default_rng(3).integers(0, 2, 64)
     budget = 0.00015   # 0.015 % of the diagonal (issue 12's level), ~60 % of the default's RMS
     params = Params(max_rms=budget)
+    if not fits:
+        with pytest.raises(MeshmarkError, match=r"does not fit the RMS budget of 0\.015 %") as info:
+            embed_arrays(V, F, bits, key="rms", params=params)
+        assert "\n" not in str(info.value)
+        return
     W, report = embed_arrays(V, F, bits, key="rms", params=params)
     diag = float(np.linalg.norm(V.max(0) - V.min(0)))
     assert report.rms_distance <= budget * report.bbox_diagonal
