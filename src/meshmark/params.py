@@ -30,8 +30,9 @@ DEFAULT_MAX_DISTORTION = 0.002
 DEFAULT_TANGENT_COST = {"salient": 1.0, "global": 1.0, "local": 1.0, "joint": 0.1}
 #: The RMS distortion budget when none is given (``max_rms`` "default"), per method, a fraction of
 #: the diagonal. The default method's: 0.06 %, what Cho's global method writes at its default
-#: strength on the shared meshes (0.049–0.057 %, docs/RD.md), well above what the default writes on
-#: every shared mesh and asset (0.023–0.039 %, docs/bench/distortion.txt), so that it changes none
+#: strength on the shared meshes (0.049–0.057 %, docs/RD.md), above what the default writes on
+#: every shared mesh and asset (0.023–0.039 %, docs/bench/distortion.txt; it varies with the payload
+#: and key — fuze.obj 0.044 % with key "k" — which is why 0.04 % was not chosen), so that it changes none
 #: of the measured figures and holds a mesh unlike them — where the default strength would move
 #: the surface further — to no more than Cho's method would. A default budget is a target, not a
 #: condition: where lowering the strength cannot meet it, the mark is written at the strength asked
