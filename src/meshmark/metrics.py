@@ -188,18 +188,14 @@ def hausdorff_distance(V1, F1, V2, F2, *, n_samples=200_000, seed=0, include_ver
 
 
 def _normal_rms(D, F, areas_of, normals_of) -> float:
-    """RMS over the faces of ``areas_of``, uniformly by area, of the moves' component along the
-    faces' unit normals in ``normals_of`` (linear in the barycentric coordinates, squared and
-    integrated exactly: for corner values a, the mean of (Σ bᵢ aᵢ)² over a triangle is
-    (Σ aᵢ² + (Σ aᵢ)²) / 12)."""
-    def cross(X):
-        return np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
-
-    area = np.linalg.norm(cross(areas_of), axis=1)
-    c = cross(normals_of)
-    length = np.linalg.norm(c, axis=1)
+    """RMS over the faces, uniformly by the areas of the face cross products ``areas_of``, of the
+    moves' component along the unit normals of the cross products ``normals_of`` (linear in the
+    barycentric coordinates, squared and integrated exactly: for corner values a, the mean of
+    (Σ bᵢ aᵢ)² over a triangle is (Σ aᵢ² + (Σ aᵢ)²) / 12)."""
+    area = np.linalg.norm(areas_of, axis=1)
+    length = np.linalg.norm(normals_of, axis=1)
     ok = length > 0
-    a = np.einsum("fkj,fj->fk", D[F[ok]], c[ok] / length[ok, None])
+    a = np.einsum("fkj,fj->fk", D[F[ok]], normals_of[ok] / length[ok, None])
     mean_sq = ((a * a).sum(axis=1) + a.sum(axis=1) ** 2) / 12.0
     total = area.sum()
     return float(np.sqrt(np.dot(area[ok], mean_sq) / total)) if total > 0 else 0.0
@@ -226,8 +222,10 @@ def moved_surface_rms(V, W, F) -> float:
         raise MeshmarkError(f"moved_surface_rms needs finite moved vertices of shape {V.shape}, "
                             f"got {W.shape}")
     D = W - V
+    # each surface's face cross products once: twice their areas, along their normals
+    cv, cw = (np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]) for X in (V, W))
     # samples on the original measured to the moved surface, and the reverse
-    return max(_normal_rms(D, F, V, W), _normal_rms(D, F, W, V))
+    return max(_normal_rms(D, F, cv, cw), _normal_rms(D, F, cw, cv))
 
 
 def max_displacement(V1, V2) -> float:
