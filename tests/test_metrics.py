@@ -155,8 +155,11 @@ def test_moved_surface_rms_agrees_with_metro_on_moves_across_and_along_the_surfa
     W[:, 2] += rng.normal(0.0, 1e-3, V.shape[0])
     W[inner, :2] += rng.normal(0.0, 3e-3, (inner.sum(), 2))
     metro = metrics.surface_distances(V, F, W, F, n_samples=400_000, seed=2)
-    cross = [np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]) for X in (W, V)]
-    assert metrics._normal_rms(W - V, F, *cross) == pytest.approx(metro.backward.rms, rel=0.01)
+    from meshmark.surface import face_normals_areas
+
+    area = face_normals_areas(W, F)[1]
+    normal = face_normals_areas(V, F)[0]
+    assert metrics._normal_rms(W - V, F, area, normal) == pytest.approx(metro.backward.rms, rel=0.01)
     assert metrics.moved_surface_rms(V, W, F) == pytest.approx(metro.rms, rel=0.03)
 
     V, F = bumpy(4, seed=6)

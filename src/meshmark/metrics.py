@@ -187,18 +187,15 @@ def hausdorff_distance(V1, F1, V2, F2, *, n_samples=200_000, seed=0, include_ver
     ).hausdorff
 
 
-def _normal_rms(D, F, areas_of, normals_of) -> float:
-    """RMS over the faces, uniformly by the areas of the face cross products ``areas_of``, of the
-    moves' component along the unit normals of the cross products ``normals_of`` (linear in the
-    barycentric coordinates, squared and integrated exactly: for corner values a, the mean of
-    (Σ bᵢ aᵢ)² over a triangle is (Σ aᵢ² + (Σ aᵢ)²) / 12)."""
-    area = np.linalg.norm(areas_of, axis=1)
-    length = np.linalg.norm(normals_of, axis=1)
-    ok = length > 0
-    a = np.einsum("fkj,fj->fk", D[F[ok]], normals_of[ok] / length[ok, None])
+def _normal_rms(D, F, area, normal) -> float:
+    """RMS over the faces, uniformly by ``area``, of the moves' component along the unit face
+    normals ``normal`` (0 for a degenerate face; linear in the barycentric coordinates, squared and
+    integrated exactly: for corner values a, the mean of (Σ bᵢ aᵢ)² over a triangle is
+    (Σ aᵢ² + (Σ aᵢ)²) / 12)."""
+    a = np.einsum("fkj,fj->fk", D[F], normal)
     mean_sq = ((a * a).sum(axis=1) + a.sum(axis=1) ** 2) / 12.0
     total = area.sum()
-    return float(np.sqrt(np.dot(area[ok], mean_sq) / total)) if total > 0 else 0.0
+    return float(np.sqrt(np.dot(area, mean_sq) / total)) if total > 0 else 0.0
 
 
 def moved_surface_rms(V, W, F) -> float:
@@ -221,11 +218,12 @@ def moved_surface_rms(V, W, F) -> float:
     if W.shape != V.shape or not np.all(np.isfinite(W)):
         raise MeshmarkError(f"moved_surface_rms needs finite moved vertices of shape {V.shape}, "
                             f"got {W.shape}")
+    from meshmark.surface import face_normals_areas  # lazy: meshmark.surface loads numba
+
     D = W - V
-    # each surface's face cross products once: twice their areas, along their normals
-    cv, cw = (np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]) for X in (V, W))
+    (nv, av), (nw, aw) = face_normals_areas(V, F), face_normals_areas(W, F)
     # samples on the original measured to the moved surface, and the reverse
-    return max(_normal_rms(D, F, cv, cw), _normal_rms(D, F, cw, cv))
+    return max(_normal_rms(D, F, av, nw), _normal_rms(D, F, aw, nv))
 
 
 def max_displacement(V1, V2) -> float:
